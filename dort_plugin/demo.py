@@ -7,7 +7,9 @@ Stages (each a plain function, so benchmarks reuse them):
 2. :func:`train_stage` trains a config for a wall-clock budget (``train_cfg.max_minutes``).
 3. The proposal detector is the 2-keyframe BEVDepth-style model (its past frame is aligned by ego
    motion only: the paper's "assumed static" baseline). DORT wraps it frozen, reuses its frustum,
-   and is trained twice: ``motion='static'`` and ``motion='pred'`` (same budget each).
+   and is trained twice: ``motion='static'`` and ``motion='pred'``. Half the budget goes to the
+   detector; the other half covers running it once over the training set
+   (:func:`fill_detector_cache`) and the two DORT variants, equal shares.
 4. :func:`evaluate_stage` runs inference with tracking and scores detection, tracking, and the
    translation error over moving objects only (:func:`moving_only`).
 """
@@ -29,7 +31,7 @@ VERSION = "v1.0-trainval"
 MOVING_SPEED = 0.5  # m/s: above this a ground-truth object counts as moving
 
 
-def ensure_dataset(root, scenes: int = 10, seed: int = 0) -> Path:
+def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int = 20) -> Path:
     """The synthetic dataset at ``root`` (generated when absent) with its JSON info cache."""
     from dort_plugin.commands.create_infos import create_infos
     from dort_plugin.datasets.info_cache import default_info_file
@@ -38,7 +40,8 @@ def ensure_dataset(root, scenes: int = 10, seed: int = 0) -> Path:
     root = Path(root)
     if not (root / VERSION / "sample.json").is_file():
         print(f"[demo] generating the synthetic dataset ({scenes} scenes) in {root}")
-        generate_synthetic_dataset(root, num_scenes=scenes, seed=seed, version=VERSION)
+        generate_synthetic_dataset(root, num_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed,
+                                   version=VERSION)
     if not default_info_file(root, VERSION).is_file():
         create_infos(root, VERSION)
     return root
@@ -63,12 +66,14 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, minutes:
     """``configs/dort/dort_bevdepth_r18_synthetic.py`` around the trained, frozen detector.
 
     The detector's frustum and proposals are cached per training sample (DORT's
-    ``cache_detector_outputs``), so the refinement trains many more iterations in the budget; the
-    training pipeline is therefore the deterministic test pipeline plus annotations.
+    ``cache_detector_outputs``), on disk next to the detector's checkpoint, so the refinement
+    trains many more iterations in the budget and the second variant does not run the detector
+    at all; the training pipeline is therefore the deterministic test pipeline plus annotations.
     """
     cfg = Config.fromfile(str(DORT_CONFIG))
     _set_root(cfg, det_cfg.train_dataloader.dataset.root)
     cfg.merge_from_dict({"model.proposal_checkpoint": str(det_checkpoint), "model.cache_detector_outputs": True,
+                         "model.cache_dir": str(Path(det_checkpoint).parent / "dort_cache"),
                          "model.roi_extractor.motion": motion})
     train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
     train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
@@ -82,6 +87,25 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, minutes:
     cfg.merge_from_dict({"train_cfg.max_minutes": minutes, "train_cfg.max_epochs": 1000,
                          "train_cfg.val_interval": 0})
     return cfg
+
+
+def fill_detector_cache(cfg: Config, progress: bool = True) -> float:
+    """Runs the frozen detector once over DORT's training set, filling its disk cache
+    (``model.cache_dir``), so that every DORT variant then trains for its whole budget on the
+    refinement alone (a fair comparison: none pays for the detector). Returns the seconds taken."""
+    import torch
+    from tqdm import tqdm
+
+    from dort_plugin.engine.runner import Runner, move_to_device
+
+    start = time.time()
+    runner = Runner(cfg, work_dir=cfg.work_dir, progress=progress)
+    model = runner.model.train()  # the cache is filled on the training path
+    loader = runner.build_dataloader(cfg.train_dataloader, train=False)
+    with torch.no_grad():
+        for batch in tqdm(loader, desc="detector cache", disable=not progress, dynamic_ncols=True, leave=False):
+            model.extract_feat(move_to_device(batch, runner.device))
+    return time.time() - start
 
 
 def train_stage(cfg: Config, seed: int = 0, progress: bool = True) -> Path:
@@ -177,10 +201,10 @@ def evaluate_existing(config, checkpoint, root, version, work_dir, progress: boo
 
 
 def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", budget_minutes: float = 10.0, scenes: int = 10,
-             seed: int = 0, progress: bool = True) -> dict:
+             seed: int = 0, progress: bool = True, samples_per_scene: int = 20) -> dict:
     """The whole demo; returns the table rows and the picture paths."""
     start = time.time()
-    root = ensure_dataset(root, scenes, seed)
+    root = ensure_dataset(root, scenes, seed, samples_per_scene)
     work = Path(work_dir)
     det_cfg = detector_config(root, work / "detector", budget_minutes * 0.5)
     print(f"[demo] training the proposal detector (BEVDepth-style, 2 keyframes) for {budget_minutes * 0.5:.1f} min")
@@ -188,10 +212,15 @@ def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", budget_minutes: float
     rows, results = {}, {}
     print("[demo] evaluating the proposal detector")
     results["proposal detector"] = evaluate_stage(det_cfg, det_ckpt, work / "detector", progress)
+    # The other half of the budget: the detector's outputs on the training set once, then the two
+    # DORT variants for equal shares of what is left.
+    print("[demo] caching the frozen detector's frustum and proposals for DORT's training set")
+    cache_s = fill_detector_cache(dort_config(det_cfg, det_ckpt, "pred", work / "dort_cache_fill", 0), progress)
+    dort_minutes = max(budget_minutes * 0.5 - cache_s / 60, budget_minutes * 0.1) / 2
     for motion in ("static", "pred"):
         name = f"DORT ({motion} motion)"
-        cfg = dort_config(det_cfg, det_ckpt, motion, work / f"dort_{motion}", budget_minutes * 0.25)
-        print(f"[demo] training {name} for {budget_minutes * 0.25:.1f} min")
+        cfg = dort_config(det_cfg, det_ckpt, motion, work / f"dort_{motion}", dort_minutes)
+        print(f"[demo] training {name} for {dort_minutes:.1f} min")
         ckpt = train_stage(cfg, seed, progress)
         print(f"[demo] evaluating {name}")
         results[name] = evaluate_stage(cfg, ckpt, work / f"dort_{motion}", progress)

@@ -11,8 +11,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--root", default="data/synthetic", help="dataset root (generated when absent)")
     p.add_argument("--work-dir", default="work_dirs/demo", help="checkpoints, results and pictures")
     p.add_argument("--budget-minutes", type=float, default=10.0,
-                   help="training budget in minutes, split 1/2 detector, 1/4 per DORT variant (default 10: "
-                        "the whole demo takes about 14 minutes on 2 cores)")
+                   help="training budget in minutes: 1/2 for the detector, 1/2 for caching its outputs once "
+                        "and training the two DORT variants (default 10: the whole demo takes about "
+                        "13 minutes on 2 cores)")
     p.add_argument("--scenes", type=int, default=10, help="scenes of a generated dataset")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint", help="evaluate this trained checkpoint on --root instead of generating "

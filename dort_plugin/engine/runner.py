@@ -234,6 +234,8 @@ class Runner:
         """One epoch (or its remainder after a resume). Returns True when training must stop."""
         loader.dataset.set_epoch(self.epoch)
         loader.sampler.set_epoch(self.epoch)
+        if hasattr(self.model, "set_epoch"):  # epoch-dependent augmentation inside the model
+            self.model.set_epoch(self.epoch)
         loader.sampler.skip = self.iter_in_epoch * loader.batch_size
         self.call_hooks("before_train_epoch")
         bar = tqdm(total=iters_per_epoch, initial=self.iter_in_epoch, disable=not self.progress,

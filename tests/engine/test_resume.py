@@ -45,6 +45,18 @@ def test_interrupted_run_resumes_exactly(tmp_path, interrupt_at):
         assert torch.equal(full[k], resumed[k]), k
 
 
+def test_the_model_is_told_each_epoch_also_after_a_resume(tmp_path):
+    runner = Runner(toy_cfg(tmp_path), progress=False)
+    runner.train()
+    assert runner.model.epochs_seen == [0, 1, 2]
+    cfg = toy_cfg(tmp_path / "cut", custom_hooks=[dict(type="InterruptAtIter", at=8)])  # mid-epoch 2 of 3
+    with pytest.raises(KeyboardInterrupt):
+        Runner(cfg, progress=False).train()
+    resumed = Runner(toy_cfg(tmp_path / "cut"), resume=True, progress=False)
+    resumed.train()
+    assert resumed.model.epochs_seen == [1, 2]
+
+
 def test_checkpoints_are_written_per_epoch_and_load_safely(tmp_path):
     Runner(toy_cfg(tmp_path), progress=False).train()
     for e in (1, 2, 3):

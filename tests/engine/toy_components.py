@@ -36,10 +36,17 @@ class ToyRegressor(BaseDetector):
     def __init__(self, dim=4, dropout=0.2):
         super().__init__()
         self.net = nn.Sequential(nn.Linear(dim, 16), nn.ReLU(), nn.Dropout(dropout), nn.Linear(16, 1))
+        self.epoch, self.epochs_seen = 0, []
+
+    def set_epoch(self, epoch):
+        """Epoch-dependent training targets, as NoisyGTProposals' per-epoch noise: the resume
+        tests then also check that the runner passes the right epoch on after a resume."""
+        self.epoch = epoch
+        self.epochs_seen.append(epoch)
 
     def loss(self, batch, feats=None):
         pred = self.net(batch["x"]).squeeze(-1)
-        return {"loss_mse": ((pred - batch["y"]) ** 2).mean()}
+        return {"loss_mse": ((pred - batch["y"] - 0.1 * self.epoch) ** 2).mean()}
 
     def predict(self, batch, feats=None):
         return [{"value": v} for v in self.net(batch["x"]).squeeze(-1)]

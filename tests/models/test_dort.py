@@ -135,6 +135,43 @@ def test_cached_detector_outputs_give_the_same_loss_and_skip_the_detector(tmp_pa
         MODELS.build(dort_cfg(freeze=False, cache_detector_outputs=True))
 
 
+def test_disk_cache_serves_a_second_model_and_rejects_another_detector(tmp_path):
+    torch.manual_seed(0)
+    det = MODELS.build(tiny_cfg(2))
+    torch.save({"state_dict": det.state_dict()}, tmp_path / "det.pth")
+    kw = dict(proposal_checkpoint=str(tmp_path / "det.pth"), cache_detector_outputs=True,
+              cache_dir=str(tmp_path / "cache"))
+    first = MODELS.build(dort_cfg(**kw)).train()
+    batch = tiny_batch(2)
+    torch.manual_seed(1)
+    expected = first.loss(batch)["loss_refine"]
+    assert [f.name for f in (tmp_path / "cache").glob("*.pt")] == ["tiny.pt"]  # one file per sample token
+
+    second = MODELS.build(dort_cfg(**kw)).train()  # a new run: memory cache empty, disk cache full
+    second.refine_head.load_state_dict(first.refine_head.state_dict())
+    second.proposal_detector.extract_feat = lambda b: pytest.fail("the detector ran despite the disk cache")
+    torch.manual_seed(1)
+    assert torch.allclose(second.loss(batch)["loss_refine"], expected, atol=1e-6)
+
+    other = MODELS.build(tiny_cfg(2))  # different weights, same cache dir
+    torch.save({"state_dict": other.state_dict()}, tmp_path / "other.pth")
+    with pytest.raises(ValueError, match="filled by another detector"):
+        MODELS.build(dort_cfg(**dict(kw, proposal_checkpoint=str(tmp_path / "other.pth"))))
+    with pytest.raises(ValueError, match="cache_dir needs"):
+        MODELS.build(dort_cfg(cache_dir=str(tmp_path / "cache")))
+
+
+def test_noisy_gt_augmentation_is_new_each_epoch_and_reproducible():
+    model = MODELS.build(dort_cfg(source="noisy_gt"))
+    batch = tiny_batch(2)
+    epoch0 = model.noisy_gt.predict(batch)[0]["boxes"]
+    model.set_epoch(1)
+    epoch1 = model.noisy_gt.predict(batch)[0]["boxes"]
+    assert not torch.allclose(epoch0, epoch1)
+    model.set_epoch(0)
+    assert torch.equal(model.noisy_gt.predict(batch)[0]["boxes"], epoch0)
+
+
 def test_no_proposals_train_and_predict():
     torch.manual_seed(0)
     model = MODELS.build(dort_cfg()).train()

@@ -46,6 +46,7 @@ def test_laplacian_loss_value():
 
 
 def tiny_head(**kw):
+    kw.setdefault("spatial_size", (5, 5))
     return RecurrentRefineHead(in_channels=4, block_channels=(8, 8, 4), mlp_channels=(16, 16, 8), **kw)
 
 
@@ -88,3 +89,78 @@ def test_gradients_reach_the_head_and_training_reduces_the_loss():
 def test_unknown_fusion_is_rejected():
     with pytest.raises(ValueError, match="fusion must be one of"):
         tiny_head(fusion="mean")
+
+
+def _blob_volumes(offsets, size=7, channels=2):
+    """(R, 2, C, 1, size, size) volumes: a Gaussian blob at ``offsets`` (cells) from the centre."""
+    ax = torch.arange(size, dtype=torch.float32) - size // 2
+    yy, xx = torch.meshgrid(ax, ax, indexing="ij")
+    blob = torch.exp(-((xx[None] - offsets[:, :1, None]) ** 2 + (yy[None] - offsets[:, 1:, None]) ** 2) / 2.0)
+    vol = blob[:, None, None, None].expand(-1, 2, channels, 1, size, size)
+    return vol.contiguous()
+
+
+def _fit_offsets(pooling, steps=150):
+    """Trains a head to read the blob's offset as the x/y residual; returns the test error (cells)."""
+    torch.manual_seed(0)
+    head = RecurrentRefineHead(in_channels=2, block_channels=(8, 8), mlp_channels=(32, 32, 16),
+                               pooling=pooling, spatial_size=(7, 7))
+    opt = torch.optim.Adam(head.parameters(), lr=3e-3)
+    dt, valid = torch.tensor([[0.0, 0.5]]).expand(32, 2), torch.ones(32, 2, dtype=torch.bool)
+    boxes = torch.tensor([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0, 0.0, 0.0]]).expand(32, 9)
+
+    def batch(gen):
+        offsets = torch.rand(32, 2, generator=gen) * 4 - 2
+        targets = boxes.clone()
+        targets[:, :2] += offsets
+        return _blob_volumes(offsets), targets
+
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(steps):
+        vols, targets = batch(gen)
+        _, its = head(boxes, lambda b, v=vols: v, dt, valid, num_iters=1)
+        loss = head.loss(its, targets, torch.ones(32, dtype=torch.bool))["loss_refine"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    head.eval()
+    vols, targets = batch(torch.Generator().manual_seed(123))
+    with torch.no_grad():
+        final, _ = head(boxes, lambda b: vols, dt, valid, num_iters=1)
+    return (final[:, :2] - targets[:, :2]).norm(dim=1).mean().item()
+
+
+def test_flatten_pooling_reads_where_the_object_is_and_mean_pooling_cannot():
+    # Offsets are uniform in [-2, 2]^2 cells: predicting zero errs by ~1.5 cells on average.
+    flatten, mean = _fit_offsets("flatten"), _fit_offsets("mean")
+    assert flatten < 0.5
+    assert mean > 2 * flatten
+
+
+def test_correlation_cost_channel_is_the_cosine_of_the_two_volumes():
+    head = tiny_head(cost="concat_corr")
+    vols = torch.rand(3, 2, 4, 2, 5, 5)
+    vols[:, 1] = -vols[:, 0]  # the past frame anti-correlated with the current one
+    cost = head.cost_volumes(vols, torch.tensor([[0.0, 0.5]] * 3)).view(3, 2, 2 * 4 + 2, 2, 5, 5)
+    assert torch.allclose(cost[:, 0, -1], torch.ones(3, 2, 5, 5), atol=1e-5)    # current vs itself
+    assert torch.allclose(cost[:, 1, -1], -torch.ones(3, 2, 5, 5), atol=1e-5)
+    assert torch.allclose(cost[:, 1, -2], torch.full((3, 2, 5, 5), 0.5))         # the Δt channel
+    with pytest.raises(ValueError, match="cost must be one of"):
+        tiny_head(cost="sum")
+
+
+def test_log_sigma_stays_bounded_when_residuals_fit_exactly():
+    from dort_plugin.models.refine_heads.refine_net import LOG_SIGMA_BOUND
+    torch.manual_seed(0)
+    head = tiny_head()
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 4)
+    vols = torch.rand(4, 2, 4, 3, 5, 5)
+    opt = torch.optim.Adam(head.parameters(), lr=1e-2)
+    for _ in range(100):  # the target is the box itself: residual 0 is reachable exactly
+        _, its = head(boxes, lambda b: vols, torch.tensor([[0.0, 0.5]] * 4), torch.ones(4, 2, dtype=torch.bool))
+        loss = head.loss(its, boxes, torch.ones(4, dtype=torch.bool))["loss_refine"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert torch.isfinite(loss)
+    assert its[0]["log_sigma"].min() >= -LOG_SIGMA_BOUND

@@ -25,6 +25,7 @@ from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.models.base_detector import BaseDetector
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.boxes import transform_boxes
+from .detector_cache import DetectorOutputCache, checkpoint_fingerprint
 
 PROPOSAL_SOURCES = ("detector", "noisy_gt", "both")
 
@@ -37,7 +38,7 @@ class DORT(BaseDetector):
         proposal_detector: config of any registered detector (``base_detector`` contract).
         roi_extractor: ``LocalVolumeRoIExtractor`` config (its ``motion`` picks pred/static/gt).
         refine_head: ``RecurrentRefineHead`` config; ``in_channels`` defaults to the frustum's
-            context channels.
+            context channels and ``spatial_size`` to the RoI extractor's (Y, X) cells.
         view_transformer: ``LSSViewTransformer`` config for detectors without a frustum; when
             given it is used even if the detector has one.
         num_iters: recurrent iterations k (paper: 3).
@@ -54,6 +55,8 @@ class DORT(BaseDetector):
             training sample's frustum and proposals in memory (CPU) after its first visit, so later
             epochs only run the refinement. Valid only with a deterministic training pipeline (no
             random image/BEV augmentation): the cache is keyed by sample token.
+        cache_dir: with ``cache_detector_outputs``, also keep the cache on disk there (see
+            ``detector_cache.py``), so later runs around the same detector checkpoint reuse it.
     """
 
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
@@ -61,7 +64,7 @@ class DORT(BaseDetector):
                  freeze_proposal_detector: bool = True, proposal_source: str = "detector",
                  noisy_gt: dict | None = None, max_proposals: int = 100, match_distance: float = 2.0,
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
-                 cache_detector_outputs: bool = False):
+                 cache_detector_outputs: bool = False, cache_dir: str | None = None):
         super().__init__()
         if proposal_source not in PROPOSAL_SOURCES:
             raise ValueError(f"DORT: proposal_source must be one of {PROPOSAL_SOURCES}, got {proposal_source!r}")
@@ -78,6 +81,7 @@ class DORT(BaseDetector):
                 refine_head["in_channels"] = self.view_transformer.context_channels
             else:
                 refine_head["in_channels"] = self.proposal_detector.view_transformer.context_channels
+        refine_head.setdefault("spatial_size", self.roi_extractor.grid_shape[1:])
         self.refine_head = MODELS.build(refine_head)
         self.noisy_gt = MODELS.build(noisy_gt) if noisy_gt else None
         self.num_iters = num_iters
@@ -94,7 +98,16 @@ class DORT(BaseDetector):
         if cache_detector_outputs and not (freeze_proposal_detector and self.view_transformer is None):
             raise ValueError("DORT: cache_detector_outputs needs freeze_proposal_detector=True and the "
                              "detector's own frustum (no view_transformer)")
-        self._cache = {} if cache_detector_outputs else None
+        if cache_dir and not (cache_detector_outputs and proposal_checkpoint):
+            raise ValueError("DORT: cache_dir needs cache_detector_outputs=True and a proposal_checkpoint "
+                             "(the cache on disk belongs to one detector's weights)")
+        self._cache = DetectorOutputCache(cache_dir, checkpoint_fingerprint(proposal_checkpoint)) \
+            if cache_detector_outputs else None
+
+    def set_epoch(self, epoch: int) -> None:
+        """Forwards the training epoch to the noisy-GT augmentation (new noise each epoch)."""
+        if self.noisy_gt is not None:
+            self.noisy_gt.set_epoch(epoch)
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -137,11 +150,11 @@ class DORT(BaseDetector):
             props = self._raw_proposals(batch, feats, training=False)
             fr = feats["dort_frustum"]
             for b, t in enumerate(tokens):
-                self._cache[t] = dict(depth=fr["frustum"]["depth"][b].cpu(), context=fr["frustum"]["context"][b].cpu(),
-                                      proposals={k: v.cpu() for k, v in props[b].items()},
-                                      depth_bins=fr["depth_bins"], stride=fr["stride"])
+                self._cache.put(t, dict(depth=fr["frustum"]["depth"][b].cpu(), context=fr["frustum"]["context"][b].cpu(),
+                                        proposals={k: v.cpu() for k, v in props[b].items()},
+                                        depth_bins=tuple(fr["depth_bins"]), stride=fr["stride"]))
         device = batch["img"].device
-        entries = [self._cache[t] for t in tokens]
+        entries = [self._cache.get(t) for t in tokens]
         frustum = {k: torch.stack([e[k] for e in entries]).to(device) for k in ("depth", "context")}
         return dict(dort_frustum=dict(frustum=frustum, depth_bins=entries[0]["depth_bins"],
                                       stride=entries[0]["stride"], own=False),

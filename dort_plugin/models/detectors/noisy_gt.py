@@ -19,9 +19,10 @@ proposal detector (``docs/custom_detector.md``). For each sample it
 The score of a perturbed box is ``max_score * exp(-0.5 * mean(z^2))`` over its standard-normal
 draws ``z`` (of the noise terms with a non-zero std): less-perturbed boxes score higher.
 
-The noise is seeded by ``seed`` and the sample token (``metas[b]['sample_token']``, hashed with
-SHA-256, not Python's salted ``hash``), so a sample gets the same proposals in every run, batch
-and process. It needs ground truth at test time too: test pipelines must load the annotations
+The noise is seeded by ``seed``, the sample token (``metas[b]['sample_token']``, hashed with
+SHA-256, not Python's salted ``hash``) and the epoch (:meth:`set_epoch`, which the runner calls at
+each training epoch; 0 otherwise), so a sample gets the same proposals in every run, batch and
+process, and new ones each training epoch (augmentation that still resumes exactly). It needs ground truth at test time too: test pipelines must load the annotations
 (``LoadAnnotations3D``) when this detector is used.
 
 Its only parameter is a dummy scalar, so that optimiser builders get a non-empty parameter list;
@@ -46,9 +47,11 @@ from .pgd import image_features, require
 GT_HINT = "NoisyGTProposals perturbs ground truth: the test pipeline must load annotations (LoadAnnotations3D)"
 
 
-def sample_generator(seed: int, token: str) -> torch.Generator:
-    """A CPU generator seeded by ``seed`` and the sample ``token`` (stable across processes)."""
-    digest = hashlib.sha256(f"{seed}/{token}".encode()).digest()
+def sample_generator(seed: int, token: str, epoch: int = 0) -> torch.Generator:
+    """A CPU generator seeded by ``seed``, the sample ``token`` and ``epoch`` (stable across
+    processes; epoch 0 keeps the seeds of the epoch-free scheme)."""
+    key = f"{seed}/{token}" if epoch == 0 else f"{seed}/{epoch}/{token}"
+    digest = hashlib.sha256(key.encode()).digest()
     return torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") & (2 ** 63 - 1))
 
 
@@ -94,11 +97,16 @@ class NoisyGTProposals(BaseDetector):
         self.false_range = tuple(float(v) for v in false_range)
         self.false_score_range = tuple(float(v) for v in false_score_range)
         self.max_score, self.seed = max_score, seed
+        self.epoch = 0
         # Optimisers refuse an empty parameter list; this one never changes (zero gradient).
         self.dummy = nn.Parameter(torch.zeros(()))
         self.backbone = MODELS.build(backbone) if backbone is not None else None
         self.neck = MODELS.build(neck) if neck is not None else None
         self.stride = stride
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draws new noise from this training epoch on (the runner calls it every epoch)."""
+        self.epoch = int(epoch)
 
     def extract_feat(self, batch: dict) -> dict:
         """``img_feats (B, T, N, C, h, w)`` and ``stride`` with a backbone, else ``{}``."""
@@ -132,7 +140,7 @@ class NoisyGTProposals(BaseDetector):
             if token is None:
                 raise KeyError(f"NoisyGTProposals: metas[{b}] has no 'sample_token' (needed to seed the noise)")
             centres = cam2ref[b, 0, :, :3, 3] if needs_rays else None
-            out = self._perturb(boxes, labels, centres, sample_generator(self.seed, token))
+            out = self._perturb(boxes, labels, centres, sample_generator(self.seed, token, self.epoch))
             if bda is not None:
                 out["boxes"] = transform_boxes(out["boxes"], torch.linalg.inv(bda[b].to(out["boxes"])))
             order = out["scores"].argsort(descending=True)

@@ -3,7 +3,8 @@
 Each iteration extracts the local volumes of the current box estimates in every frame, builds one
 cost volume per frame ``[V_t(p), V_{t-Δt}(T_obj T_ego p)]`` (for the current frame its own volume,
 ``[V_t, V_t]``; a constant channel carries Δt so the net can turn displacement into velocity),
-predicts per-frame residuals with a Laplacian uncertainty, fuses them (Eq. 9), and updates the
+optionally adds their per-cell feature correlation (``cost='concat_corr'``), predicts per-frame
+residuals with a Laplacian uncertainty, fuses them (Eq. 9), and updates the
 boxes. The past boxes follow from the updated velocity by constant velocity inside the extractor.
 Boxes are detached between iterations, as RAFT does, so each iteration learns to improve the
 estimate it is given. The score of a refined box is the proposal's score (not learned).
@@ -11,12 +12,15 @@ estimate it is given. The score of a refined box is the proposal's score (not le
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
 from .fusion import FUSIONS, fuse_estimates
 from .laplacian_loss import sequence_laplacian_loss
 from .refine_net import RefineNet
+
+COSTS = ("concat", "concat_corr")
 
 
 @MODELS.register_module()
@@ -30,25 +34,42 @@ class RecurrentRefineHead(nn.Module):
         fusion: ``'softmax_neg_sigma' | 'inverse_variance' | 'paper'`` (see ``fusion.py``).
         loss_weights: optional (9,) weights of the attributes in the Laplacian loss.
         coder: the residual coder config.
+        pooling: RefineNet's spatial pooling, ``'flatten' | 'mean'`` (see ``refine_net.py``).
+        spatial_size: (Y, X) cells of the local volume (DORT fills it in from its RoI extractor).
+        cost: ``'concat'`` (the paper: the two volumes side by side) or ``'concat_corr'``, which
+            adds one channel, the cosine similarity of the two volumes' features in each cell.
+            The lifted features are depth probability x context, so the cosine cancels the depth
+            weight and compares what the two frames' cameras see at that point: high where the
+            point lies on a surface seen in both frames (a learned-free triangulation cue, as in
+            plane-sweep stereo), which a concatenation has to learn to multiply out.
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
                  mlp_channels=(256, 128, 64), fusion: str = "softmax_neg_sigma", loss_weights=None,
-                 coder=dict(type="BoxResidualCoder")):
+                 coder=dict(type="BoxResidualCoder"), pooling: str = "flatten", spatial_size=None,
+                 cost: str = "concat"):
         super().__init__()
+        if cost not in COSTS:
+            raise ValueError(f"RecurrentRefineHead: cost must be one of {COSTS}, got {cost!r}")
+        self.cost = cost
         if fusion not in FUSIONS:
             raise ValueError(f"RecurrentRefineHead: fusion must be one of {FUSIONS}, got {fusion!r}")
         self.coder = TASK_UTILS.build(coder)
-        self.net = RefineNet(2 * in_channels + 1, block_channels, mlp_channels, self.coder.code_size)
+        cost_channels = 2 * in_channels + 1 + (cost == "concat_corr")
+        self.net = RefineNet(cost_channels, block_channels, mlp_channels, self.coder.code_size,
+                             pooling, spatial_size)
         self.fusion = fusion
         self.loss_weights = loss_weights
 
     def cost_volumes(self, volumes: torch.Tensor, time_offsets: torch.Tensor) -> torch.Tensor:
-        """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1, Z, Y, X) cost volumes."""
+        """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1 [+ 1], Z, Y, X) cost volumes."""
         R, T = volumes.shape[:2]
         current = volumes[:, :1].expand_as(volumes)
         dt = time_offsets[:, :, None, None, None, None].expand(R, T, 1, *volumes.shape[3:])
-        return torch.cat([current, volumes, dt.to(volumes)], dim=2).flatten(0, 1)
+        parts = [current, volumes, dt.to(volumes)]
+        if self.cost == "concat_corr":
+            parts.append(F.cosine_similarity(current, volumes, dim=2, eps=1e-6)[:, :, None])
+        return torch.cat(parts, dim=2).flatten(0, 1)
 
     def refine_once(self, boxes, volumes, time_offsets, frame_valid):
         """One iteration: per-frame residuals and log σ (R, T, 9), and the fused update."""

@@ -3,12 +3,22 @@
 The volume is averaged over height into an object BEV feature map, passed through residual blocks
 (channels 256, 256, 256, 64, 64, 64 by default), pooled spatially, and a 4-layer MLP predicts the
 9 residuals and a log-scale ``log σ`` for each.
+
+Pooling: ``'flatten'`` (default) keeps the cells apart, as the fully connected RoI heads of
+two-stage detectors do, so the MLP sees *where* in the local volume the object lies: the position
+and velocity residuals are exactly that. ``'mean'`` (spatial average) is translation invariant, so
+it can only read an offset from the zero padding at the borders; it is kept as an ablation.
 """
 from __future__ import annotations
 
 import torch
 from torch import nn
 
+POOLINGS = ("flatten", "mean")
+# log σ is squashed smoothly into [-3, 3] (σ from 0.05 to 20 in the units of each residual): an
+# unbounded log σ runs to -inf on the residuals the net fits exactly (the Laplacian NLL rewards
+# it without limit), and exp(-log σ) then blows the gradients up.
+LOG_SIGMA_BOUND = 3.0
 
 class ResidualBlock(nn.Module):
     """Two 3x3 convolutions with BatchNorm and a (projected when needed) identity shortcut."""
@@ -35,16 +45,26 @@ class RefineNet(nn.Module):
         block_channels: output channels of each residual block.
         mlp_channels: hidden widths of the MLP (4 layers = 3 hidden + output).
         code_size: number of box attributes (9).
+        pooling: ``'flatten' | 'mean'``, see the module docstring.
+        spatial_size: (Y, X) cells of the BEV map, required by ``pooling='flatten'``.
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
-                 mlp_channels=(256, 128, 64), code_size: int = 9):
+                 mlp_channels=(256, 128, 64), code_size: int = 9, pooling: str = "flatten",
+                 spatial_size=None):
         super().__init__()
+        if pooling not in POOLINGS:
+            raise ValueError(f"RefineNet: pooling must be one of {POOLINGS}, got {pooling!r}")
+        if pooling == "flatten" and spatial_size is None:
+            raise ValueError("RefineNet: pooling='flatten' needs spatial_size=(Y, X) of the local volume")
+        self.pooling = pooling
         blocks, c = [], in_channels
         for out in block_channels:
             blocks.append(ResidualBlock(c, out))
             c = out
         self.blocks = nn.Sequential(*blocks)
+        if pooling == "flatten":
+            c = c * int(spatial_size[0]) * int(spatial_size[1])
         layers = []
         for hidden in mlp_channels:
             layers += [nn.Linear(c, hidden), nn.ReLU(inplace=True)]
@@ -58,6 +78,8 @@ class RefineNet(nn.Module):
 
     def forward(self, volume: torch.Tensor):
         bev = volume.mean(dim=2)                      # average over height: (R, C, Y, X)
-        feat = self.blocks(bev).mean(dim=(2, 3))      # spatial average pooling: (R, C')
+        feat = self.blocks(bev)
+        feat = feat.flatten(1) if self.pooling == "flatten" else feat.mean(dim=(2, 3))  # (R, C' [* Y * X])
         out = self.out(self.mlp(feat))
-        return out[:, :self.code_size], out[:, self.code_size:]
+        log_sigma = LOG_SIGMA_BOUND * torch.tanh(out[:, self.code_size:] / LOG_SIGMA_BOUND)
+        return out[:, :self.code_size], log_sigma

@@ -1,0 +1,31 @@
+"""The whole demo end to end on a tiny generated dataset with a budget of seconds."""
+import json
+
+import numpy as np
+
+from dort_plugin.demo import run_demo
+
+COLUMNS = {"mAP", "mATE", "mAVE", "NDS", "AMOTA", "mATE_moving"}
+
+
+def test_demo_runs_every_stage_and_writes_the_table_and_pictures(tmp_path, capsys):
+    import cv2
+
+    out = run_demo(root=tmp_path / "data", work_dir=tmp_path / "work", budget_minutes=0.05, scenes=2,
+                   samples_per_scene=4, progress=False)
+    assert list(out["rows"]) == ["proposal detector", "DORT (static motion)", "DORT (pred motion)"]
+    for row in out["rows"].values():
+        assert set(row) == COLUMNS
+        assert 0.0 <= row["mAP"] <= 1.0 and 0.0 <= row["NDS"] <= 1.0
+    assert json.loads((tmp_path / "work" / "table.json").read_text()) == out["rows"]
+    printed = capsys.readouterr().out
+    assert "DORT (pred motion)" in printed and "mATE_moving" in printed
+    for path in out["pictures"]:
+        image = cv2.imread(str(path))
+        assert image is not None and image.size > 0 and np.ptp(image) > 0, path  # a real picture
+    # The frozen detector ran once over the training scene (4 samples) for both DORT variants.
+    cache = tmp_path / "work" / "detector" / "dort_cache"
+    assert len(list(cache.glob("*.pt"))) == 4 and (cache / "meta.json").is_file()
+    for motion in ("static", "pred"):
+        assert (tmp_path / "work" / f"dort_{motion}" / "latest.pth").is_file()
+        assert (tmp_path / "work" / f"dort_{motion}" / "tracks.json").is_file()
