@@ -1,0 +1,142 @@
+"""Does a trained proposal detector's frustum hold what DORT's refinement needs? Two probes.
+
+DORT refines a proposal from the local volume it samples from the detector's lifted frustum
+(depth probability x context). That can only work when the volume says something about the
+proposal's error. This script measures it on a nuScenes-layout dataset for a trained
+BEVDepth-style checkpoint, with nothing trained:
+
+1. **Depth at objects.** For every ground-truth box whose centre projects into a camera within
+   the frustum's depth range, the
+   frustum's depth distribution at that feature cell against the depth of the box's visible face
+   (centre depth minus half its smaller horizontal extent): median |error| of the most likely bin
+   and of the expected depth, the share within 1.5 m, and the median peak probability.
+2. **Linear read-out of the error.** The current frame's local volume of each detector proposal
+   matched to a ground truth (``DORT._match``), averaged over height and flattened, against the
+   proposal's BEV centre error: a ridge regression fitted on the training split and scored on the
+   val split (R^2 per axis and the mean BEV centre error before and after the read-out). An R^2 near
+   zero means the volume carries no linearly readable trace of the error; RefineNet then has to
+   find one the detector's own head missed.
+
+    python benchmarks/probe_frustum_signal.py --checkpoint work_dirs/demo/detector/latest.pth
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+
+import torch
+
+from dort_plugin import demo
+from dort_plugin.engine.runner import Runner, move_to_device
+
+
+def batches(runner, cfg, split: str, limit: int):
+    dl = copy.deepcopy(cfg.train_dataloader)
+    dl["dataset"]["split"] = split
+    dl["sampler"] = dict(type="DefaultSampler", shuffle=False)
+    for i, batch in enumerate(runner.build_dataloader(dl, train=False)):
+        if i >= limit:
+            return
+        yield move_to_device(batch, runner.device)
+
+
+def depth_at_objects(model, batch, feats) -> list:
+    """(mode error, expected-depth error, peak probability) per visible ground-truth box."""
+    fr = feats["dort_frustum"]
+    depth = fr["frustum"]["depth"][:, 0]                      # current frame (B, N, D, h, w)
+    dmin, dmax, step = fr["depth_bins"]
+    centres = dmin + step * (torch.arange(depth.shape[2], dtype=depth.dtype) + 0.5)
+    out = []
+    for b, gt in enumerate(batch["gt_boxes"]):
+        gt = gt.float()
+        for n in range(depth.shape[1]):
+            ref2cam = torch.linalg.inv(batch["cam2ref"][b, 0, n].float())
+            K = (batch["ida"][b, 0, n] @ batch["intrinsics"][b, 0, n]).float()
+            p = gt[:, :3] @ ref2cam[:3, :3].T + ref2cam[:3, 3]
+            uvw = p @ K.T
+            u = uvw[:, 0] / p[:, 2].clamp(min=1e-3) / fr["stride"]
+            v = uvw[:, 1] / p[:, 2].clamp(min=1e-3) / fr["stride"]
+            h, w = depth.shape[-2:]
+            seen = (p[:, 2] > dmin) & (p[:, 2] < dmax) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            for k in seen.nonzero().flatten().tolist():
+                prob = depth[b, n, :, int(v[k]), int(u[k])]
+                face = p[k, 2] - 0.5 * torch.minimum(gt[k, 3], gt[k, 4])
+                out.append((float(centres[prob.argmax()] - face), float((prob * centres).sum() - face),
+                            float(prob.max())))
+    return out
+
+
+def matched_volumes(model, batch, feats):
+    """Flattened current-frame BEV volume (M, C*Y*X) and BEV centre error (M, 2) of matched proposals."""
+    props = model._proposals(batch, feats, training=False)
+    boxes, batch_idx, chosen = model._select(props)
+    labels = torch.cat([p["labels"][o] for p, o in zip(props, chosen)])
+    targets, matched = model._match(boxes, labels, batch_idx, batch)
+    fr = feats["dort_frustum"]
+    volumes, _ = model.roi_extractor(boxes, batch_idx, fr["frustum"], batch, fr["depth_bins"], fr["stride"])
+    return volumes[matched, 0].mean(2).flatten(1), targets[matched, :2] - boxes[matched, :2]
+
+
+def ridge_readout(x_train, y_train, x_val, y_val, lam: float) -> dict:
+    mu, sd = x_train.mean(0), x_train.std(0) + 1e-6
+    a, b = (x_train - mu) / sd, (x_val - mu) / sd
+    w = torch.linalg.solve(a.T @ a + lam * torch.eye(a.shape[1], dtype=a.dtype), a.T @ (y_train - y_train.mean(0)))
+    pred = b @ w + y_train.mean(0)
+    r2 = 1 - ((pred - y_val) ** 2).sum(0) / ((y_val - y_val.mean(0)) ** 2).sum(0)
+    return dict(lam=lam, r2_x=float(r2[0]), r2_y=float(r2[1]),
+                centre_error_before=float(y_val.norm(dim=1).mean()),
+                centre_error_after=float((pred - y_val).norm(dim=1).mean()))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True, help="a trained bevdepth_r18_2key_synthetic checkpoint")
+    parser.add_argument("--root", default="data/synthetic")
+    parser.add_argument("--train-batches", type=int, default=80)
+    parser.add_argument("--val-batches", type=int, default=20)
+    parser.add_argument("--out", help="write the figures as JSON here")
+    args = parser.parse_args()
+
+    root = demo.ensure_dataset(args.root)
+    det_cfg = demo.detector_config(root, "work_dirs/probe_frustum_signal", 0)
+    cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", "work_dirs/probe_frustum_signal", 0)
+    cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None})
+    runner = Runner(cfg, work_dir=cfg.work_dir, progress=False)
+    model = runner.model.eval()
+
+    depth_rows, sets = [], {}
+    with torch.no_grad():
+        for split, limit in (("train", args.train_batches), ("val", args.val_batches)):
+            xs, ys = [], []
+            for batch in batches(runner, cfg, split, limit):
+                feats = model.extract_feat(batch)
+                if split == "val":
+                    depth_rows += depth_at_objects(model, batch, feats)
+                x, y = matched_volumes(model, batch, feats)
+                xs.append(x)
+                ys.append(y)
+            sets[split] = (torch.cat(xs).double(), torch.cat(ys).double())
+
+    err = torch.tensor(depth_rows)
+    depth = dict(boxes=len(err), mode_error_median=float(err[:, 0].abs().median()),
+                 expected_error_median=float(err[:, 1].abs().median()),
+                 share_mode_within_1p5m=float((err[:, 0].abs() < 1.5).double().mean()),
+                 peak_probability_median=float(err[:, 2].median()))
+    readout = [ridge_readout(*sets["train"], *sets["val"], lam) for lam in (10.0, 100.0, 1000.0)]
+    print(f"depth at {depth['boxes']} val objects: median |error| {depth['mode_error_median']:.2f} m (most "
+          f"likely bin), {depth['expected_error_median']:.2f} m (expected depth); "
+          f"{100 * depth['share_mode_within_1p5m']:.0f}% within 1.5 m; median peak probability "
+          f"{depth['peak_probability_median']:.2f}")
+    print(f"ridge read-out of the BEV centre error ({len(sets['train'][0])} train / {len(sets['val'][0])} val "
+          f"matched proposals, {sets['train'][0].shape[1]} features):")
+    for r in readout:
+        print(f"  lambda {r['lam']:>6.0f}: val R^2 x {r['r2_x']:+.3f} y {r['r2_y']:+.3f}; centre error "
+              f"{r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout), f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
