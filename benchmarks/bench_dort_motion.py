@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -32,7 +33,10 @@ def main() -> None:
     root = demo.ensure_dataset(args.root)
     work = Path(args.work_dir)
     det_cfg = demo.detector_config(root, work / "detector", args.detector_minutes)
-    det_ckpt = args.detector_checkpoint or demo.train_stage(det_cfg, args.seed, progress=False)
+    det_ckpt = args.detector_checkpoint
+    if not det_ckpt:
+        det_ckpt = demo.train_stage(det_cfg, args.seed, progress=False)
+        shutil.rmtree(demo.detector_cache_dir(det_ckpt), ignore_errors=True)  # outputs of an older detector
     rows = {"proposal detector": demo.evaluate_stage(det_cfg, det_ckpt, work / "detector", progress=False)["row"]}
     for motion in args.motions:
         cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / f"dort_{motion}", args.dort_minutes)

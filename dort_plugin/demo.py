@@ -16,6 +16,7 @@ Stages (each a plain function, so benchmarks reuse them):
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -62,6 +63,12 @@ def detector_config(root, work_dir, minutes: float) -> Config:
     return cfg
 
 
+def detector_cache_dir(det_checkpoint) -> Path:
+    """Where DORT keeps the detector's outputs: beside its checkpoint. It belongs to those weights
+    (DORT refuses it for others), so whoever retrains the detector there clears it first."""
+    return Path(det_checkpoint).parent / "dort_cache"
+
+
 def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, minutes: float) -> Config:
     """``configs/dort/dort_bevdepth_r18_synthetic.py`` around the trained, frozen detector.
 
@@ -73,7 +80,7 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, minutes:
     cfg = Config.fromfile(str(DORT_CONFIG))
     _set_root(cfg, det_cfg.train_dataloader.dataset.root)
     cfg.merge_from_dict({"model.proposal_checkpoint": str(det_checkpoint), "model.cache_detector_outputs": True,
-                         "model.cache_dir": str(Path(det_checkpoint).parent / "dort_cache"),
+                         "model.cache_dir": str(detector_cache_dir(det_checkpoint)),
                          "model.roi_extractor.motion": motion})
     train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
     train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
@@ -209,6 +216,7 @@ def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", budget_minutes: float
     det_cfg = detector_config(root, work / "detector", budget_minutes * 0.5)
     print(f"[demo] training the proposal detector (BEVDepth-style, 2 keyframes) for {budget_minutes * 0.5:.1f} min")
     det_ckpt = train_stage(det_cfg, seed, progress)
+    shutil.rmtree(detector_cache_dir(det_ckpt), ignore_errors=True)  # a new detector: its old outputs go
     rows, results = {}, {}
     print("[demo] evaluating the proposal detector")
     results["proposal detector"] = evaluate_stage(det_cfg, det_ckpt, work / "detector", progress)

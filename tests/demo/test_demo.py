@@ -29,3 +29,11 @@ def test_demo_runs_every_stage_and_writes_the_table_and_pictures(tmp_path, capsy
     for motion in ("static", "pred"):
         assert (tmp_path / "work" / f"dort_{motion}" / "latest.pth").is_file()
         assert (tmp_path / "work" / f"dort_{motion}" / "tracks.json").is_file()
+
+    # Running the demo again in the same work dir retrains the detector; the outputs cached for the
+    # previous one must not be reused (DORT would refuse them) but replaced.
+    before = json.loads((cache / "meta.json").read_text())
+    again = run_demo(root=tmp_path / "data", work_dir=tmp_path / "work", budget_minutes=0.05, scenes=2,
+                     samples_per_scene=4, progress=False)
+    assert set(again["rows"]) == set(out["rows"])
+    assert json.loads((cache / "meta.json").read_text())["mtime_ns"] != before["mtime_ns"]

@@ -22,8 +22,9 @@ draws ``z`` (of the noise terms with a non-zero std): less-perturbed boxes score
 The noise is seeded by ``seed``, the sample token (``metas[b]['sample_token']``, hashed with
 SHA-256, not Python's salted ``hash``) and the epoch (:meth:`set_epoch`, which the runner calls at
 each training epoch; 0 otherwise), so a sample gets the same proposals in every run, batch and
-process, and new ones each training epoch (augmentation that still resumes exactly). It needs ground truth at test time too: test pipelines must load the annotations
-(``LoadAnnotations3D``) when this detector is used.
+process, and new ones each training epoch (augmentation that still resumes exactly). It needs
+ground truth at test time too: test pipelines must load the annotations (``LoadAnnotations3D``)
+when this detector is used.
 
 Its only parameter is a dummy scalar, so that optimiser builders get a non-empty parameter list;
 ``loss`` returns ``loss_dummy = 0 * dummy``. Optionally (``backbone``/``neck``) it also computes
