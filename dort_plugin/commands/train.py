@@ -24,6 +24,10 @@ def run(args) -> int:
     main = dist.is_main_process()
     try:
         runner.train()
+        # Every rank reaches the end before the group goes: a rank that tears gloo down while the
+        # main one still writes the last checkpoint can abort ("terminate called without an
+        # active exception"). Only on success: after an error the peers may never arrive.
+        dist.barrier()
     except KeyboardInterrupt:
         if main:
             print(f"\ninterrupted: checkpoint saved to {runner.work_dir / 'latest.pth'}; "
