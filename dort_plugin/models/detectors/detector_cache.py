@@ -23,8 +23,6 @@ from dort_plugin.engine.checkpoint import atomic_torch_save, load_checkpoint
 
 def checkpoint_fingerprint(checkpoint) -> dict:
     """What identifies a detector's weights file: resolved path, size and mtime."""
-    if not checkpoint:
-        return {"checkpoint": None}
     path = Path(checkpoint).resolve()
     stat = path.stat()
     return {"checkpoint": str(path), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns}

@@ -101,8 +101,9 @@ class DORT(BaseDetector):
         if cache_dir and not (cache_detector_outputs and proposal_checkpoint):
             raise ValueError("DORT: cache_dir needs cache_detector_outputs=True and a proposal_checkpoint "
                              "(the cache on disk belongs to one detector's weights)")
-        self._cache = DetectorOutputCache(cache_dir, checkpoint_fingerprint(proposal_checkpoint)) \
-            if cache_detector_outputs else None
+        self._cache = None
+        if cache_detector_outputs:
+            self._cache = DetectorOutputCache(cache_dir, checkpoint_fingerprint(proposal_checkpoint) if cache_dir else None)
 
     def set_epoch(self, epoch: int) -> None:
         """Forwards the training epoch to the noisy-GT augmentation (new noise each epoch)."""
