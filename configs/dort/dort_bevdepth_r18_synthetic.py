@@ -1,11 +1,20 @@
 # DORT on the CPU-sized BEVDepth of ../bevdepth/bevdepth_r18_2key_synthetic.py (current + 1 past
 # keyframe, 224x400 synthetic images): the proposal detector's model is wrapped whole, and DORT
 # refines its boxes on local volumes sampled from its frustum (32 context channels).
-# Local volumes and noisy-GT augmentation as the paper (./_base_/refinement.py); RefineNet at a
-# quarter of the paper's width (64 -> 16 channel blocks), as the detector is.
-# Training proposals: the detector's plus noisy ground truth (augmentation). The paper trains the
-# proposal detector first and freezes it here: train ../bevdepth/bevdepth_r18_2key_synthetic.py,
-# then pass its checkpoint, e.g. --cfg-options
+# Local volumes as the paper (./_base_/refinement.py). The refinement is sized for a CPU budget of
+# minutes (chosen on the val split with benchmarks-style probes, docs/results.md "What made the
+# refinement learn"):
+# - RefineNet with two 32-channel blocks and a wider MLP: 3x faster than the paper's six blocks
+#   at a quarter width, and as good when fitted alone to the detector's proposals;
+# - the beta-NLL Laplacian (loss_beta=1): with the plain Eq. 8 the net marks the detector's hard
+#   proposals uncertain and then barely learns their residuals;
+# - attribute weights: yaw left out (a weak detector's heading flips by pi are not residuals) and
+#   velocity at 0.2 (CenterPoint's code weight): at full weight these large residuals drowned the
+#   position signal, at 0.2 the velocity is still learned (which 'pred' motion needs);
+# - proposals from the detector only: at this budget every step is spent on the error
+#   distribution that is evaluated (set proposal_source='both' to add noisy ground truth).
+# The paper trains the proposal detector first and freezes it here: train
+# ../bevdepth/bevdepth_r18_2key_synthetic.py, then pass its checkpoint, e.g. --cfg-options
 # model.proposal_checkpoint=work_dirs/bevdepth_r18_2key_synthetic/latest.pth
 _base_ = ['../bevdepth/bevdepth_r18_2key_synthetic.py', './_base_/refinement.py']
 
@@ -14,11 +23,12 @@ model = dict(
     type='DORT',
     proposal_detector={{_base_.model}},
     roi_extractor={{_base_.roi_extractor}},
-    refine_head=dict(type='RecurrentRefineHead', block_channels=(64, 64, 64, 16, 16, 16),
-                     mlp_channels=(64, 32, 16), fusion='softmax_neg_sigma'),
+    refine_head=dict(type='RecurrentRefineHead', block_channels=(32, 32), mlp_channels=(128, 64, 32),
+                     fusion='softmax_neg_sigma', loss_beta=1.0,
+                     loss_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
     num_iters=3,
     freeze_proposal_detector=True,
-    proposal_source='both',
+    proposal_source='detector',
     noisy_gt={{_base_.noisy_gt}},
     max_proposals=50,
     match_distance=2.0,

@@ -53,6 +53,24 @@ def test_frozen_detector_gets_no_gradient_and_joint_training_reaches_the_depth_n
     assert depth_conv.grad.abs().sum() > 0
 
 
+def test_training_refines_only_the_matched_proposals():
+    torch.manual_seed(0)
+    model = MODELS.build(dort_cfg(source="both")).train()  # noisy GT matches, the untrained detector not all
+    batch = tiny_batch(2)
+    feats = model.extract_feat(batch)
+    props = model._proposals(batch, feats, training=True)
+    boxes, batch_idx, chosen = model._select(props)
+    labels = torch.cat([p["labels"][o] for p, o in zip(props, chosen)])
+    _, matched = model._match(boxes, labels, batch_idx, batch)
+    assert 0 < int(matched.sum()) < len(boxes)  # the test needs both kinds
+    seen = []
+    original = model.refine_head.forward
+    model.refine_head.forward = lambda b, *a, **k: (seen.append(b.clone()), original(b, *a, **k))[1]
+    losses = model.loss(batch, feats)
+    assert losses["num_matched"].item() == int(matched.sum())
+    assert torch.equal(seen[0], boxes[matched])
+
+
 def test_refinement_learns_on_a_fixed_batch():
     torch.manual_seed(0)
     model = MODELS.build(dort_cfg(source="noisy_gt")).train()

@@ -45,6 +45,26 @@ def test_laplacian_loss_value():
     assert laplacian_loss(pred, log_sigma, target).item() == pytest.approx(math.sqrt(2) / 4 + math.log(2))
 
 
+def test_beta_nll_gives_the_residual_l1_gradients_and_keeps_the_optimal_sigma():
+    target = torch.tensor([[2.0, 0.0]])
+    log_sigma = torch.tensor([[math.log(4.0), math.log(0.5)]], requires_grad=True)
+    pred = torch.zeros(1, 2, requires_grad=True)
+    # β = 0: the plain NLL; the residual's gradient shrinks as 1 / σ.
+    laplacian_loss(pred, log_sigma, target).backward()
+    assert pred.grad[0, 0].item() == pytest.approx(-math.sqrt(2) / 4)
+    pred.grad, log_sigma.grad = None, None
+    # β = 1: each term times σ (no gradient through it): L1's gradient, sqrt(2) sign(error).
+    loss = laplacian_loss(pred, log_sigma, target, beta=1.0)
+    assert loss.item() == pytest.approx(4 * (math.sqrt(2) / 4 * 2 + math.log(4)) + 0.5 * math.log(0.5))
+    loss.backward()
+    assert pred.grad[0].tolist() == pytest.approx([-math.sqrt(2), math.sqrt(2) * 0.0])
+    # d/ds = σ * (1 - sqrt(2) |e| / σ): zero where σ = sqrt(2) |e|, as for β = 0.
+    assert log_sigma.grad[0, 0].item() == pytest.approx(4 * (1 - math.sqrt(2) * 2 / 4))
+    at_optimum = torch.tensor([[math.log(math.sqrt(2) * 2)]], requires_grad=True)
+    laplacian_loss(torch.zeros(1, 1), at_optimum, target[:, :1], beta=1.0).backward()
+    assert abs(at_optimum.grad.item()) < 1e-6
+
+
 def tiny_head(**kw):
     kw.setdefault("spatial_size", (5, 5))
     return RecurrentRefineHead(in_channels=4, block_channels=(8, 8, 4), mlp_channels=(16, 16, 8), **kw)

@@ -9,8 +9,8 @@ Pipeline per batch:
    times by the ``refine_head`` on local volumes from the ``roi_extractor``; the rest pass through.
 3. Training: proposals come from the detector, from noisy ground truth (``noisy_gt``, a
    ``NoisyGTProposals`` config, as augmentation), or both; each proposal is matched to the nearest
-   ground truth of its class within ``match_distance`` metres (BEV), and the Laplacian sequence
-   loss trains the head. With ``freeze_proposal_detector`` (the paper's schedule: detector first)
+   ground truth of its class within ``match_distance`` metres (BEV); the matched ones are
+   refined and the Laplacian sequence loss trains the head. With ``freeze_proposal_detector`` (the paper's schedule: detector first)
    the detector is in eval mode without gradients; otherwise its own losses join.
 
 The score of a refined box is its proposal's score.
@@ -226,10 +226,16 @@ class DORT(BaseDetector):
         boxes, batch_idx, chosen = self._select(proposals)
         labels = torch.cat([p["labels"][o] for p, o in zip(proposals, chosen)])
         targets, matched = self._match(boxes, labels, batch_idx, batch)
+        num_matched = matched.float().sum()
+        if bool(matched.any()):
+            # Only matched proposals have targets: refining the others would cost as much and
+            # teach nothing (about a third of the proposals of a weak detector).
+            boxes, batch_idx, targets = boxes[matched], batch_idx[matched], targets[matched]
+            matched = matched[matched]
         gt_velocity = targets[:, 7:9] if self.roi_extractor.motion == "gt" else None
         _, iterations = self._refine(boxes, batch_idx, feats, batch, gt_velocity)
         losses = self.refine_head.loss(iterations, targets, matched)
-        losses["num_matched"] = matched.float().sum()
+        losses["num_matched"] = num_matched
         fr = feats["dort_frustum"]
         if fr["own"] and "depth_gt" in batch and self.depth_loss_weight:
             losses["loss_dort_depth"] = self.depth_loss_weight * self.view_transformer.loss(

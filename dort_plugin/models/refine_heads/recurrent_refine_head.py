@@ -32,6 +32,8 @@ class RecurrentRefineHead(nn.Module):
         mlp_channels: hidden widths of RefineNet's 4-layer MLP.
         fusion: ``'softmax_neg_sigma' | 'inverse_variance' | 'paper'`` (see ``fusion.py``).
         loss_weights: optional (9,) weights of the attributes in the Laplacian loss.
+        loss_beta: β of the β-NLL weighting of the Laplacian loss (``laplacian_loss.py``);
+            0 (default) is the paper's Eq. 8, 1 gives the residuals L1's gradients.
         coder: the residual coder config.
         pooling: RefineNet's spatial pooling, ``'flatten' | 'mean'`` (see ``refine_net.py``).
         spatial_size: (Y, X) cells of the local volume (DORT fills it in from its RoI extractor).
@@ -46,7 +48,7 @@ class RecurrentRefineHead(nn.Module):
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
                  mlp_channels=(256, 128, 64), fusion: str = "softmax_neg_sigma", loss_weights=None,
                  coder=dict(type="BoxResidualCoder"), pooling: str = "flatten", spatial_size=None,
-                 cost: str = "concat"):
+                 cost: str = "concat", loss_beta: float = 0.0):
         super().__init__()
         if cost not in COSTS:
             raise ValueError(f"RecurrentRefineHead: cost must be one of {COSTS}, got {cost!r}")
@@ -59,6 +61,7 @@ class RecurrentRefineHead(nn.Module):
                              pooling, spatial_size)
         self.fusion = fusion
         self.loss_weights = loss_weights
+        self.loss_beta = float(loss_beta)
 
     def cost_volumes(self, volumes: torch.Tensor, time_offsets: torch.Tensor) -> torch.Tensor:
         """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1 [+ 1], Z, Y, X) cost volumes."""
@@ -122,5 +125,6 @@ class RecurrentRefineHead(nn.Module):
         selected = [dict(it, boxes=it["boxes"][matched], residuals=it["residuals"][matched],
                          log_sigma=it["log_sigma"][matched], mask=it["mask"][matched]) for it in iterations]
         target = targets[matched]
-        loss = sequence_laplacian_loss(selected, lambda b: self.coder.encode(b, target), self.loss_weights)
+        loss = sequence_laplacian_loss(selected, lambda b: self.coder.encode(b, target), self.loss_weights,
+                                       self.loss_beta)
         return {"loss_refine": loss}
