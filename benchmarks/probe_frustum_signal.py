@@ -1,4 +1,4 @@
-"""Does a trained proposal detector's frustum hold what DORT's refinement needs? Two probes.
+"""Does a trained proposal detector's frustum hold what DORT's refinement needs? Three probes.
 
 DORT refines a proposal from the local volume it samples from the detector's lifted frustum
 (depth probability x context). That can only work when the volume says something about the
@@ -16,6 +16,11 @@ BEVDepth-style checkpoint, with nothing trained:
    val split (R^2 per axis and the mean BEV centre error before and after the read-out). An R^2 near
    zero means the volume carries no linearly readable trace of the error; RefineNet then has to
    find one the detector's own head missed.
+3. **RefineNet fitted alone.** The config's (untrained) RefineNet fitted to the same matched
+   proposals' centre errors from their current-frame cost volumes ``[V, V, 0]``, computed once, by
+   200 Adam steps of 128 proposals, with an L1 loss and with the Laplacian loss at β = 0 (the
+   paper's Eq. 8) and β = 1 (β-NLL): how far the head's architecture and loss get when examples are
+   cheap, and which loss learns (docs/results.md, "What made the refinement learn").
 
     python benchmarks/probe_frustum_signal.py --checkpoint work_dirs/demo/detector/latest.pth
 """
@@ -68,14 +73,14 @@ def depth_at_objects(model, batch, feats) -> list:
 
 
 def matched_volumes(model, batch, feats):
-    """Flattened current-frame BEV volume (M, C*Y*X) and BEV centre error (M, 2) of matched proposals."""
+    """Current-frame BEV volume (M, C, Y, X) and BEV centre error (M, 2) of matched proposals."""
     props = model._proposals(batch, feats, training=False)
     boxes, batch_idx, chosen = model._select(props)
     labels = torch.cat([p["labels"][o] for p, o in zip(props, chosen)])
     targets, matched = model._match(boxes, labels, batch_idx, batch)
     fr = feats["dort_frustum"]
     volumes, _ = model.roi_extractor(boxes, batch_idx, fr["frustum"], batch, fr["depth_bins"], fr["stride"])
-    return volumes[matched, 0].mean(2).flatten(1), targets[matched, :2] - boxes[matched, :2]
+    return volumes[matched, 0].mean(2), targets[matched, :2] - boxes[matched, :2]
 
 
 def ridge_readout(x_train, y_train, x_val, y_val, lam: float) -> dict:
@@ -87,6 +92,36 @@ def ridge_readout(x_train, y_train, x_val, y_val, lam: float) -> dict:
     return dict(lam=lam, r2_x=float(r2[0]), r2_y=float(r2[1]),
                 centre_error_before=float(y_val.norm(dim=1).mean()),
                 centre_error_after=float((pred - y_val).norm(dim=1).mean()))
+
+
+def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float = 0.0, steps: int = 200,
+                   batch_size: int = 128, lr: float = 1e-3, seed: int = 0) -> dict:
+    """Fits a copy of ``net`` (RefineNet) to the BEV centre errors from the cost volumes ``[V, V, 0]``
+    of BEV volumes (M, C, Y, X); ``loss`` is ``'l1'`` or ``'laplacian'`` (with ``beta``)."""
+    from dort_plugin.models.refine_heads.laplacian_loss import laplacian_loss
+
+    def cost(x):  # (M, C, Y, X) -> (M, 2C + 1, 1, Y, X), the current frame's own cost volume
+        return torch.cat([x, x, x.new_zeros(x.shape[0], 1, *x.shape[2:])], 1)[:, :, None]
+
+    torch.manual_seed(seed)
+    net = copy.deepcopy(net).train()
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-2)
+    for _ in range(steps):
+        idx = torch.randint(len(x_train), (batch_size,))
+        residuals, log_sigma = net(cost(x_train[idx]))
+        target = y_train[idx]
+        if loss == "l1":
+            value = (residuals[:, :2] - target).abs().sum(1).mean()
+        else:
+            value = laplacian_loss(residuals[:, :2], log_sigma[:, :2], target, beta=beta)
+        opt.zero_grad()
+        value.backward()
+        opt.step()
+    net.eval()
+    with torch.no_grad():
+        pred = net(cost(x_val))[0][:, :2]
+    return dict(loss=loss, beta=beta, steps=steps, centre_error_before=float(y_val.norm(dim=1).mean()),
+                centre_error_after=float((y_val - pred).norm(dim=1).mean()))
 
 
 def main() -> None:
@@ -123,19 +158,27 @@ def main() -> None:
                  expected_error_median=float(err[:, 1].abs().median()),
                  share_mode_within_1p5m=float((err[:, 0].abs() < 1.5).double().mean()),
                  peak_probability_median=float(err[:, 2].median()))
-    readout = [ridge_readout(*sets["train"], *sets["val"], lam) for lam in (10.0, 100.0, 1000.0)]
+    flat = {k: (x.flatten(1), y) for k, (x, y) in sets.items()}
+    readout = [ridge_readout(*flat["train"], *flat["val"], lam) for lam in (10.0, 100.0, 1000.0)]
+    fits = [fit_refine_net(model.refine_head.net, *[t.float() for t in sets["train"] + sets["val"]], loss, beta)
+            for loss, beta in (("l1", 0.0), ("laplacian", 0.0), ("laplacian", 1.0))]
     print(f"depth at {depth['boxes']} val objects: median |error| {depth['mode_error_median']:.2f} m (most "
           f"likely bin), {depth['expected_error_median']:.2f} m (expected depth); "
           f"{100 * depth['share_mode_within_1p5m']:.0f}% within 1.5 m; median peak probability "
           f"{depth['peak_probability_median']:.2f}")
     print(f"ridge read-out of the BEV centre error ({len(sets['train'][0])} train / {len(sets['val'][0])} val "
-          f"matched proposals, {sets['train'][0].shape[1]} features):")
+          f"matched proposals, {flat['train'][0].shape[1]} features):")
     for r in readout:
         print(f"  lambda {r['lam']:>6.0f}: val R^2 x {r['r2_x']:+.3f} y {r['r2_y']:+.3f}; centre error "
               f"{r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
+    print("RefineNet fitted alone to the same proposals (200 steps of 128):")
+    for r in fits:
+        name = "L1" if r["loss"] == "l1" else f"Laplacian beta={r['beta']:g}"
+        print(f"  {name:<20} val centre error {r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
     if args.out:
         with open(args.out, "w") as f:
-            json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout), f, indent=2)
+            json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout, refine_net_fits=fits), f,
+                      indent=2)
 
 
 if __name__ == "__main__":
