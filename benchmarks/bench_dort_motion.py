@@ -6,6 +6,9 @@ mAP, mATE, mAVE, NDS, AMOTA and mATE over moving objects only. ``gt`` uses the m
 velocity to warp past frames (an upper bound), so its test pipeline loads annotations.
 
     python benchmarks/bench_dort_motion.py --detector-minutes 6 --dort-minutes 3
+
+``--cfg-options KEY=VALUE ...`` changes every DORT config (e.g.
+``model.refine_head.loss_beta=0.0``), for ablations of the refinement around one detector.
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import time
 from pathlib import Path
 
 from dort_plugin import demo
+from registry import CfgOptionsAction
 
 
 def main() -> None:
@@ -27,6 +31,8 @@ def main() -> None:
     parser.add_argument("--motions", nargs="+", default=["static", "pred", "gt"])
     parser.add_argument("--detector-checkpoint", help="reuse a trained detector instead of training one")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cfg-options", nargs="+", action=CfgOptionsAction, default={},
+                        help="KEY=VALUE overrides of every DORT config")
     args = parser.parse_args()
 
     start = time.time()
@@ -40,6 +46,7 @@ def main() -> None:
     rows = {"proposal detector": demo.evaluate_stage(det_cfg, det_ckpt, work / "detector", progress=False)["row"]}
     for motion in args.motions:
         cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / f"dort_{motion}", args.dort_minutes)
+        cfg.merge_from_dict(args.cfg_options)
         if motion == "gt":  # the ground-truth velocity is looked up at test time too
             pipeline = cfg.test_dataloader.dataset.pipeline
             pipeline.insert(1, dict(type="LoadAnnotations3D", classes=cfg.get("class_names")))

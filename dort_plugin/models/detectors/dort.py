@@ -10,8 +10,9 @@ Pipeline per batch:
 3. Training: proposals come from the detector, from noisy ground truth (``noisy_gt``, a
    ``NoisyGTProposals`` config, as augmentation), or both; each proposal is matched to the nearest
    ground truth of its class within ``match_distance`` metres (BEV); the matched ones are
-   refined and the Laplacian sequence loss trains the head. With ``freeze_proposal_detector`` (the paper's schedule: detector first)
-   the detector is in eval mode without gradients; otherwise its own losses join.
+   refined and the Laplacian sequence loss trains the head. With ``freeze_proposal_detector``
+   (the paper's schedule: detector first) the detector is in eval mode without gradients;
+   otherwise its own losses join.
 
 The score of a refined box is its proposal's score.
 """

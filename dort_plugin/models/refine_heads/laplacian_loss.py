@@ -5,9 +5,9 @@ Per attribute: ``sqrt(2) / σ * |Δ̂ - Δ| + log σ`` with ``σ = exp(s)``; the
 
 ``beta`` (β-NLL, Seitzer et al., ICLR 2022, here for the Laplace likelihood) multiplies each term
 by ``σ^β`` without gradient. With β = 0 (the paper's loss) the residual's gradient is ``sqrt(2) / σ``:
-the net learns quickly to call the hard examples uncertain and then barely learns their residuals
-(on the synthetic demo a RefineNet fitted to detector proposals gained in 200 steps what an L1
-loss gains in 40). With β = 1 the residual's gradient is L1's and σ still converges to the
+the net learns quickly to call the hard examples uncertain and then learns their residuals slowly
+(on the synthetic demo, 200 steps fitting a RefineNet to detector proposals cut their centre error
+by 0.08 m with β = 0 and by 0.19 m with β = 1 or an L1 loss). With β = 1 the residual's gradient is L1's and σ still converges to the
 same value, ``sqrt(2) |Δ̂ - Δ|`` in expectation.
 """
 from __future__ import annotations
