@@ -230,7 +230,7 @@ class DORT(BaseDetector):
         num_matched = matched.float().sum()
         if bool(matched.any()):
             # Only matched proposals have targets: refining the others would cost as much and
-            # teach nothing (about a third of the proposals of a weak detector).
+            # teach nothing (they are about three quarters of the demo detector's top 50).
             boxes, batch_idx, targets = boxes[matched], batch_idx[matched], targets[matched]
             matched = matched[matched]
         gt_velocity = targets[:, 7:9] if self.roi_extractor.motion == "gt" else None
