@@ -75,8 +75,7 @@ def depth_at_objects(model, batch, feats) -> list:
 def matched_volumes(model, batch, feats):
     """Current-frame BEV volume (M, C, Y, X) and BEV centre error (M, 2) of matched proposals."""
     props = model._proposals(batch, feats, training=False)
-    boxes, batch_idx, chosen = model._select(props)
-    labels = torch.cat([p["labels"][o] for p, o in zip(props, chosen)])
+    boxes, labels, batch_idx, _ = model._select(props)
     targets, matched = model._match(boxes, labels, batch_idx, batch)
     fr = feats["dort_frustum"]
     volumes, _ = model.roi_extractor(boxes, batch_idx, fr["frustum"], batch, fr["depth_bins"], fr["stride"])

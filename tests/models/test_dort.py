@@ -59,8 +59,7 @@ def test_training_refines_only_the_matched_proposals():
     batch = tiny_batch(2)
     feats = model.extract_feat(batch)
     props = model._proposals(batch, feats, training=True)
-    boxes, batch_idx, chosen = model._select(props)
-    labels = torch.cat([p["labels"][o] for p, o in zip(props, chosen)])
+    boxes, labels, batch_idx, _ = model._select(props)
     _, matched = model._match(boxes, labels, batch_idx, batch)
     assert 0 < int(matched.sum()) < len(boxes)  # the test needs both kinds
     seen = []

@@ -187,14 +187,16 @@ class DORT(BaseDetector):
         return props
 
     def _select(self, proposals: list):
-        """Top ``max_proposals`` of each sample: flat (R, 9) boxes, batch index, and the split."""
-        boxes, batch_idx, chosen = [], [], []
+        """Top ``max_proposals`` of each sample: flat (R, 9) boxes, (R,) labels, batch index, and
+        the split (each sample's chosen indices)."""
+        boxes, labels, batch_idx, chosen = [], [], [], []
         for b, p in enumerate(proposals):
             order = p["scores"].argsort(descending=True)[: self.max_proposals]
             chosen.append(order)
             boxes.append(p["boxes"][order].float())
+            labels.append(p["labels"][order])
             batch_idx.append(torch.full((len(order),), b, dtype=torch.long, device=p["boxes"].device))
-        return torch.cat(boxes), torch.cat(batch_idx), chosen
+        return torch.cat(boxes), torch.cat(labels), torch.cat(batch_idx), chosen
 
     def _match(self, boxes, labels, batch_idx, batch):
         """Nearest same-class GT within ``match_distance`` in BEV: targets (R, 9), matched (R,)."""
@@ -224,8 +226,7 @@ class DORT(BaseDetector):
     def loss(self, batch: dict, feats: dict | None = None) -> dict:
         feats = feats or self.extract_feat(batch)
         proposals = self._proposals(batch, feats, training=True)
-        boxes, batch_idx, chosen = self._select(proposals)
-        labels = torch.cat([p["labels"][o] for p, o in zip(proposals, chosen)])
+        boxes, labels, batch_idx, _ = self._select(proposals)
         targets, matched = self._match(boxes, labels, batch_idx, batch)
         num_matched = matched.float().sum()
         if bool(matched.any()):
@@ -249,10 +250,9 @@ class DORT(BaseDetector):
     def predict(self, batch: dict, feats: dict | None = None) -> list:
         feats = feats or self.extract_feat(batch)
         proposals = self._proposals(batch, feats, training=False)
-        boxes, batch_idx, chosen = self._select(proposals)
+        boxes, labels, batch_idx, chosen = self._select(proposals)
         gt_velocity = None
         if self.roi_extractor.motion == "gt":
-            labels = torch.cat([p["labels"][o] for p, o in zip(proposals, chosen)])
             targets, matched = self._match(boxes, labels, batch_idx, batch)
             gt_velocity = torch.where(matched[:, None], targets[:, 7:9], boxes[:, 7:9])
         refined, _ = self._refine(boxes, batch_idx, feats, batch, gt_velocity)
