@@ -22,6 +22,9 @@ and show up in the CPU time only. CPU time: median of ``--repeats`` runs after a
 local-volume pass vs the global BEV.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_dort_cost.py [--objects 10 30 100] [--repeats 3]
+
+``--smoke`` runs the same code on a tiny rig (one 64x176 camera, 2 objects, one repeat) so the test
+suite keeps the benchmark running; its figures mean nothing.
 """
 from __future__ import annotations
 
@@ -46,7 +49,7 @@ BEVDEPTH_R50 = Path(__file__).resolve().parents[1] / "configs" / "_base_" / "mod
 NUM_CAMS, IMG_H, IMG_W = 6, 256, 704
 
 
-def camera_ring(num_cams: int = NUM_CAMS):
+def camera_ring(num_cams: int = NUM_CAMS, img_h: int = IMG_H, img_w: int = IMG_W):
     """nuScenes-like rig: ``K`` of a 900x1600 camera, BEVDepth's test ``ida`` (resize 0.44, bottom
     crop to 256x704), cameras 1.5 m high looking outwards at equal yaw steps.
 
@@ -54,7 +57,7 @@ def camera_ring(num_cams: int = NUM_CAMS):
         intrinsics (1, N, 3, 3), ida (1, N, 3, 3), cam2ref (1, N, 4, 4).
     """
     k = torch.tensor([[1266.0, 0.0, 800.0], [0.0, 1266.0, 450.0], [0.0, 0.0, 1.0]])
-    ida = torch.tensor([[0.44, 0.0, -(1600 * 0.44 - IMG_W) / 2], [0.0, 0.44, -(900 * 0.44 - IMG_H)],
+    ida = torch.tensor([[0.44, 0.0, -(1600 * 0.44 - img_w) / 2], [0.0, 0.44, -(900 * 0.44 - img_h)],
                         [0.0, 0.0, 1.0]])
     axes = torch.tensor([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # OpenCV -> ego, yaw 0
     cams = []
@@ -94,11 +97,15 @@ def measure(fn, repeats: int) -> tuple[float, float]:
     return counter.get_total_flops() / 1e9, 1e3 * statistics.median(times)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--objects", type=int, nargs="+", default=[10, 30, 100])
     parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that it runs")
+    args = parser.parse_args(argv)
+    num_cams, img_h, img_w = (1, 64, 176) if args.smoke else (NUM_CAMS, IMG_H, IMG_W)
+    if args.smoke:
+        args.objects, args.repeats = [2], 1
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
 
@@ -109,13 +116,15 @@ def main() -> None:
     extractor = MODELS.build(dict(type="LocalVolumeRoIExtractor", xy_range=(-5.0, 5.0),
                                   z_range=(-2.0, 4.0), cell_size=0.8)).eval()
     channels = view_transformer.context_channels
+    # spatial_size: RefineNet flattens its (Y, X) map (DORT fills this in from its extractor)
     head = MODELS.build(dict(type="RecurrentRefineHead", in_channels=channels,
-                             block_channels=(256, 256, 256, 64, 64, 64))).eval()
+                             block_channels=(256, 256, 256, 64, 64, 64),
+                             spatial_size=extractor.grid_shape[1:])).eval()
 
-    intrinsics, ida, cam2ref = camera_ring()
-    d, h, w = view_transformer.num_bins, IMG_H // view_transformer.stride, IMG_W // view_transformer.stride
-    depth = torch.randn(1, NUM_CAMS, d, h, w, generator=gen).softmax(dim=2)
-    context = torch.randn(1, NUM_CAMS, channels, h, w, generator=gen)
+    intrinsics, ida, cam2ref = camera_ring(num_cams, img_h, img_w)
+    d, h, w = view_transformer.num_bins, img_h // view_transformer.stride, img_w // view_transformer.stride
+    depth = torch.randn(1, num_cams, d, h, w, generator=gen).softmax(dim=2)
+    context = torch.randn(1, num_cams, channels, h, w, generator=gen)
     batch = dict(intrinsics=intrinsics[:, None], ida=ida[:, None], cam2ref=cam2ref[:, None],
                  ref2cur=torch.eye(4)[None, None], time_offsets=torch.zeros(1, 1))
     frustum = dict(depth=depth[:, None], context=context[:, None])
@@ -127,7 +136,7 @@ def main() -> None:
     g_flops, g_ms = measure(global_bev, args.repeats)
     pool_ms = measure(lambda: view_transformer.splat(depth, context, intrinsics, ida, cam2ref), args.repeats)[1]
     ny, nx = view_transformer.bev_shape
-    print(f"frustum: {NUM_CAMS} cameras x {d} bins x {h}x{w} cells x {channels} channels (one frame); "
+    print(f"frustum: {num_cams} cameras x {d} bins x {h}x{w} cells x {channels} channels (one frame); "
           f"threads: {torch.get_num_threads()}")
     print(f"local volume: {extractor.grid_shape} (Z, Y, X) cells per object; global BEV: {ny}x{nx} cells")
     print()

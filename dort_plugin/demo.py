@@ -4,14 +4,18 @@ tracks and pictures, in one call (``dort demo``).
 Stages (each a plain function, so benchmarks reuse them):
 
 1. :func:`ensure_dataset` generates the synthetic nuScenes-layout dataset and its info cache.
-2. :func:`train_stage` trains a config for a wall-clock budget (``train_cfg.max_minutes``).
+2. :func:`train_stage` trains a config for its schedule: a number of iterations by default
+   (``train_cfg.max_iters``), so that a seed fixes the result whatever the machine's load; a
+   wall-clock budget (``train_cfg.max_minutes``) only when asked for (``--budget-minutes``).
 3. The proposal detector is the 2-keyframe BEVDepth-style model (its past frame is aligned by ego
    motion only: the paper's "assumed static" baseline). DORT wraps it frozen, reuses its frustum,
-   and is trained twice: ``motion='static'`` and ``motion='pred'``. Half the budget goes to the
-   detector; the other half covers running it once over the training set
-   (:func:`fill_detector_cache`) and the two DORT variants, equal shares.
+   and is trained twice: ``motion='static'`` and ``motion='pred'``. The detector's outputs on the
+   training set are computed once (:func:`fill_detector_cache`) and shared by both variants.
 4. :func:`evaluate_stage` runs inference with tracking and scores detection, tracking, and the
    translation error over moving objects only (:func:`moving_only`).
+
+The default iteration counts (:data:`DETECTOR_ITERS`, :data:`DORT_ITERS`) make the README's
+command end in about 12 minutes on a quiet 2-core machine, set-up included (docs/results.md).
 """
 from __future__ import annotations
 
@@ -30,6 +34,29 @@ DORT_CONFIG = REPO / "configs" / "dort" / "dort_bevdepth_r18_synthetic.py"  # wr
 DEFAULT_ROOT = Path("data/synthetic")
 VERSION = "v1.0-trainval"
 MOVING_SPEED = 0.5  # m/s: above this a ground-truth object counts as moving
+DETECTOR_ITERS = 360  # iterations of batch 2 (about 5 min on 2 quiet cores)
+DORT_ITERS = 300  # per DORT variant (about 2 min each with the detector's outputs cached)
+# Below this best class AP the detector found nothing: its table would be noise, not a result.
+MIN_DETECTOR_AP = 0.01
+
+
+def schedule_options(iters: int | None = None, minutes: float | None = None) -> dict:
+    """``train_cfg`` overrides for a stage that trains ``iters`` iterations, or for ``minutes`` of
+    wall clock when ``iters`` is None (then the result depends on the machine's load)."""
+    if iters is None and minutes is None:
+        raise ValueError("a training stage needs iters or minutes")
+    if iters is not None and int(iters) < 1:
+        raise ValueError(f"iters must be >= 1, got {iters}")
+    # The schedule, not the epoch count, ends training; no evaluation or epoch checkpoints inside it.
+    return {"train_cfg.max_iters": None if iters is None else int(iters),
+            "train_cfg.max_minutes": None if iters is not None else float(minutes),
+            "train_cfg.max_epochs": 100000, "train_cfg.val_interval": 0}
+
+
+def _eta_hook(cfg: Config, name: str) -> None:
+    """Adds an :class:`~dort_plugin.engine.eta.EtaHook` so an iteration schedule says when it ends."""
+    if cfg.train_cfg.get("max_iters"):
+        cfg.custom_hooks = list(cfg.get("custom_hooks", [])) + [dict(type="EtaHook", name=name)]
 
 
 def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int = 20) -> Path:
@@ -54,12 +81,13 @@ def _set_root(cfg: Config, root) -> None:
             cfg[key]["dataset"]["root"] = str(root)
 
 
-def detector_config(root, work_dir, minutes: float) -> Config:
+def detector_config(root, work_dir, iters: int | None = DETECTOR_ITERS, minutes: float | None = None) -> Config:
+    """The demo's proposal detector config on ``root``, trained ``iters`` iterations (or ``minutes``)."""
     cfg = Config.fromfile(str(DETECTOR_CONFIG))
     _set_root(cfg, root)
     cfg.work_dir = str(work_dir)
-    cfg.merge_from_dict({"train_cfg.max_minutes": minutes, "train_cfg.max_epochs": 1000,
-                         "train_cfg.val_interval": 0})
+    cfg.merge_from_dict(schedule_options(iters, minutes))
+    _eta_hook(cfg, "detector")
     return cfg
 
 
@@ -69,7 +97,8 @@ def detector_cache_dir(det_checkpoint) -> Path:
     return Path(det_checkpoint).parent / "dort_cache"
 
 
-def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, minutes: float) -> Config:
+def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: int | None = DORT_ITERS,
+                minutes: float | None = None) -> Config:
     """``configs/dort/dort_bevdepth_r18_synthetic.py`` around the trained, frozen detector.
 
     The detector's frustum and proposals are cached per training sample (DORT's
@@ -91,8 +120,8 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, minutes:
                              clip_grad=dict(max_norm=35, norm_type=2))
     cfg.param_scheduler = [dict(type="LinearLR", start_factor=0.1, by_epoch=False, begin=0, end=50)]
     cfg.work_dir = str(work_dir)
-    cfg.merge_from_dict({"train_cfg.max_minutes": minutes, "train_cfg.max_epochs": 1000,
-                         "train_cfg.val_interval": 0})
+    cfg.merge_from_dict(schedule_options(iters, minutes))
+    _eta_hook(cfg, f"DORT {motion}")
     return cfg
 
 
@@ -116,7 +145,7 @@ def fill_detector_cache(cfg: Config, progress: bool = True) -> float:
 
 
 def train_stage(cfg: Config, seed: int = 0, progress: bool = True) -> Path:
-    """Trains ``cfg`` (its ``train_cfg`` budget) and returns the final checkpoint."""
+    """Trains ``cfg`` (its ``train_cfg`` schedule) and returns the final checkpoint."""
     from dort_plugin.engine.runner import Runner
     runner = Runner(cfg, work_dir=cfg.work_dir, seed=seed, progress=progress)
     runner.train()
@@ -207,40 +236,78 @@ def evaluate_existing(config, checkpoint, root, version, work_dir, progress: boo
     return dict(rows=rows, pictures=paths)
 
 
-def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", budget_minutes: float = 10.0, scenes: int = 10,
+def detector_is_usable(metrics: dict, min_ap: float = MIN_DETECTOR_AP) -> bool:
+    """Whether a detector found anything: some class reaches ``min_ap`` (mean over distance
+    thresholds). Below it, every row built on the detector is noise, not a result."""
+    aps = [float(v) for k, v in metrics.items() if k.startswith("AP/") and v == v]
+    return bool(aps) and max(aps) >= min_ap
+
+
+UNUSABLE = """
+!! NOT A RESULT: the proposal detector found nothing (best class AP {best:.4f} < {min_ap}) after {iters}.
+!! The table below is what an untrained model scores; it says nothing about DORT. Train longer, e.g.
+!!   dort demo --detector-iters {more}
+!! (or with a wall-clock budget: dort demo --budget-minutes 20), on a dataset of at least 10 scenes.
+"""
+
+
+def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", detector_iters: int = DETECTOR_ITERS,
+             dort_iters: int = DORT_ITERS, budget_minutes: float | None = None, scenes: int = 10,
              seed: int = 0, progress: bool = True, samples_per_scene: int = 20) -> dict:
-    """The whole demo; returns the table rows and the picture paths."""
+    """The whole demo; returns the table rows, the picture paths and whether the detector was usable.
+
+    Args:
+        detector_iters, dort_iters: the stages' iteration counts (the default schedule: for a seed,
+            the same table on every run).
+        budget_minutes: when given, a wall-clock budget replaces the iteration counts: half for the
+            detector, half for caching its outputs and the two DORT variants (the result then
+            depends on the machine's load).
+    """
     start = time.time()
     root = ensure_dataset(root, scenes, seed, samples_per_scene)
     work = Path(work_dir)
-    det_cfg = detector_config(root, work / "detector", budget_minutes * 0.5)
-    print(f"[demo] training the proposal detector (BEVDepth-style, 2 keyframes) for {budget_minutes * 0.5:.1f} min")
+    timed = budget_minutes is not None
+    det_cfg = (detector_config(root, work / "detector", None, budget_minutes * 0.5) if timed
+               else detector_config(root, work / "detector", detector_iters))
+    plan = f"{budget_minutes * 0.5:.1f} min" if timed else f"{detector_iters} iterations"
+    print(f"[demo] training the proposal detector (BEVDepth-style, 2 keyframes) for {plan}")
     det_ckpt = train_stage(det_cfg, seed, progress)
     shutil.rmtree(detector_cache_dir(det_ckpt), ignore_errors=True)  # a new detector: its old outputs go
     rows, results = {}, {}
     print("[demo] evaluating the proposal detector")
     results["proposal detector"] = evaluate_stage(det_cfg, det_ckpt, work / "detector", progress)
-    # The other half of the budget: the detector's outputs on the training set once, then the two
-    # DORT variants for equal shares of what is left.
+    det_metrics = results["proposal detector"]["metrics"]
+    usable = detector_is_usable(det_metrics)
+    warning = "" if usable else UNUSABLE.format(
+        best=max([float(v) for k, v in det_metrics.items() if k.startswith("AP/")] or [0.0]),
+        min_ap=MIN_DETECTOR_AP, iters=plan, more=max(2 * detector_iters, DETECTOR_ITERS))
+    if warning:
+        print(warning)
     print("[demo] caching the frozen detector's frustum and proposals for DORT's training set")
-    cache_s = fill_detector_cache(dort_config(det_cfg, det_ckpt, "pred", work / "dort_cache_fill", 0), progress)
-    dort_minutes = max(budget_minutes * 0.5 - cache_s / 60, budget_minutes * 0.1) / 2
+    cache_s = fill_detector_cache(dort_config(det_cfg, det_ckpt, "pred", work / "dort_cache_fill", 1), progress)
+    # With a budget: what is left of its second half, in equal shares for the two variants.
+    dort_minutes = max(budget_minutes * 0.5 - cache_s / 60, budget_minutes * 0.1) / 2 if timed else None
     for motion in ("static", "pred"):
         name = f"DORT ({motion} motion)"
-        cfg = dort_config(det_cfg, det_ckpt, motion, work / f"dort_{motion}", dort_minutes)
-        print(f"[demo] training {name} for {dort_minutes:.1f} min")
+        work_m = work / f"dort_{motion}"
+        cfg = (dort_config(det_cfg, det_ckpt, motion, work_m, None, dort_minutes) if timed
+               else dort_config(det_cfg, det_ckpt, motion, work_m, dort_iters))
+        print(f"[demo] training {name} for {f'{dort_minutes:.1f} min' if timed else f'{dort_iters} iterations'}")
         ckpt = train_stage(cfg, seed, progress)
         print(f"[demo] evaluating {name}")
-        results[name] = evaluate_stage(cfg, ckpt, work / f"dort_{motion}", progress)
+        results[name] = evaluate_stage(cfg, ckpt, work_m, progress)
     rows = {k: v["row"] for k, v in results.items()}
     final = results["DORT (pred motion)"]
     paths = pictures(root, work, final["infos"], final["predictions"], work / "dort_pred" / "tracks.json")
     (work / "table.json").write_text(json.dumps(rows, indent=2))
     print()
-    print(format_table(rows))
+    print(warning + format_table(rows) if warning else format_table(rows))
     print(f"\n(mATE_moving: translation error over ground-truth objects faster than {MOVING_SPEED} m/s)")
+    if timed:
+        print(f"(trained for a wall-clock budget of {budget_minutes:g} min: the table depends on the machine's "
+              "load; the default iteration schedule does not)")
     print("pictures:")
     for p in paths:
         print(f"  {p}")
     print(f"[demo] finished in {(time.time() - start) / 60:.1f} min")
-    return dict(rows=rows, pictures=paths)
+    return dict(rows=rows, pictures=paths, usable=usable)
