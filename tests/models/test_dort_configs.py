@@ -97,7 +97,7 @@ def test_a_sample_without_proposals_passes_through(synthetic_root):
 
 
 @pytest.mark.parametrize("name,frames", [("dort_bevdepth_r50_nuscenes_1f.py", 2),
-                                         ("dort_bevdepth_r50_nuscenes_8f.py", 9),
+                                         ("dort_bevdepth_r50_nuscenes_8f.py", 8),  # the current + 7
                                          ("dort_pgd_r50_nuscenes.py", 2)])
 def test_paper_configs_build_with_the_paper_settings(name, frames):
     cfg = load(name)
