@@ -81,9 +81,11 @@ def _set_root(cfg: Config, root) -> None:
             cfg[key]["dataset"]["root"] = str(root)
 
 
-def detector_config(root, work_dir, iters: int | None = DETECTOR_ITERS, minutes: float | None = None) -> Config:
-    """The demo's proposal detector config on ``root``, trained ``iters`` iterations (or ``minutes``)."""
-    cfg = Config.fromfile(str(DETECTOR_CONFIG))
+def detector_config(root, work_dir, iters: int | None = DETECTOR_ITERS, minutes: float | None = None,
+                    config=DETECTOR_CONFIG) -> Config:
+    """A proposal detector config (default: the demo's) on ``root``, trained ``iters`` iterations
+    (or ``minutes``)."""
+    cfg = Config.fromfile(str(config))
     _set_root(cfg, root)
     cfg.work_dir = str(work_dir)
     cfg.merge_from_dict(schedule_options(iters, minutes))
@@ -98,24 +100,29 @@ def detector_cache_dir(det_checkpoint) -> Path:
 
 
 def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: int | None = DORT_ITERS,
-                minutes: float | None = None) -> Config:
-    """``configs/dort/dort_bevdepth_r18_synthetic.py`` around the trained, frozen detector.
+                minutes: float | None = None, config=DORT_CONFIG) -> Config:
+    """A DORT config (default ``configs/dort/dort_bevdepth_r18_synthetic.py``) around the trained,
+    frozen detector of ``det_cfg`` / ``det_checkpoint``.
 
-    The detector's frustum and proposals are cached per training sample (DORT's
-    ``cache_detector_outputs``), on disk next to the detector's checkpoint, so the refinement
-    trains many more iterations in the budget and the second variant does not run the detector
-    at all; the training pipeline is therefore the deterministic test pipeline plus annotations.
+    When DORT reuses the detector's frustum (a BEVDepth-style detector), the detector's frustum and
+    proposals are cached per training sample (DORT's ``cache_detector_outputs``), on disk next to
+    the detector's checkpoint, so the refinement trains many more iterations in the same time and
+    a second variant does not run the detector at all; the training pipeline is therefore the
+    deterministic test pipeline plus annotations. A detector without a frustum (PGD-style) gets
+    DORT's own view transformer, trained here with its depth loss: its config's own (augmented)
+    training pipeline is kept.
     """
-    cfg = Config.fromfile(str(DORT_CONFIG))
+    cfg = Config.fromfile(str(config))
     _set_root(cfg, det_cfg.train_dataloader.dataset.root)
-    cfg.merge_from_dict({"model.proposal_checkpoint": str(det_checkpoint), "model.cache_detector_outputs": True,
-                         "model.cache_dir": str(detector_cache_dir(det_checkpoint)),
-                         "model.roi_extractor.motion": motion})
-    train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
-    train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
-    train_pipeline.append(dict(type="PackDetInputs"))
-    cfg.train_dataloader.dataset.pipeline = train_pipeline
-    cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
+    cfg.merge_from_dict({"model.proposal_checkpoint": str(det_checkpoint), "model.roi_extractor.motion": motion})
+    if not cfg.model.get("view_transformer"):
+        cfg.merge_from_dict({"model.cache_detector_outputs": True,
+                             "model.cache_dir": str(detector_cache_dir(det_checkpoint))})
+        train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
+        train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
+        train_pipeline.append(dict(type="PackDetInputs"))
+        cfg.train_dataloader.dataset.pipeline = train_pipeline
+        cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
     cfg.optim_wrapper = dict(optimizer=dict(type="AdamW", lr=1e-3, weight_decay=1e-2),
                              clip_grad=dict(max_norm=35, norm_type=2))
     cfg.param_scheduler = [dict(type="LinearLR", start_factor=0.1, by_epoch=False, begin=0, end=50)]

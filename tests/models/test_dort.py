@@ -199,3 +199,29 @@ def test_no_proposals_train_and_predict():
     assert losses["loss_refine"].item() == 0.0 and losses["num_matched"].item() == 0
     out = model.eval().predict(batch)
     assert out[0]["boxes"].shape == (0, 9)
+
+
+def test_num_frames_one_refines_from_the_current_frame_alone():
+    """The single-frame control: the head sees one frame, and what the past frame holds cannot
+    change the result (with all frames it does)."""
+    torch.manual_seed(0)
+    model = MODELS.build(dort_cfg(num_frames=1)).eval()
+    torch.nn.init.normal_(model.refine_head.net.out.weight, std=0.1)  # it starts at zero: no residual
+    full = MODELS.build(dort_cfg()).eval()
+    full.load_state_dict(model.state_dict())
+    batch = tiny_batch(2)
+    seen = []
+    original = model.refine_head.refine_once
+    model.refine_head.refine_once = lambda b, v, *a: (seen.append(v.shape), original(b, v, *a))[1]
+    with torch.no_grad():
+        feats = model.extract_feat(batch)
+        out = model.predict(batch, feats)
+        changed = copy.deepcopy(feats)
+        changed["dort_frustum"]["frustum"]["context"][:, 1:] += 1.0  # another past frame
+        out_changed = model.predict(batch, changed)
+        full_out, full_changed = full.predict(batch, feats), full.predict(batch, changed)
+    assert seen and all(shape[1] == 1 for shape in seen)
+    assert torch.equal(out[0]["boxes"], out_changed[0]["boxes"])
+    assert not torch.equal(full_out[0]["boxes"], full_changed[0]["boxes"])
+    with pytest.raises(ValueError, match="num_frames"):
+        MODELS.build(dort_cfg(num_frames=0))

@@ -43,6 +43,9 @@ class DORT(BaseDetector):
         view_transformer: ``LSSViewTransformer`` config for detectors without a frustum; when
             given it is used even if the detector has one.
         num_iters: recurrent iterations k (paper: 3).
+        num_frames: frames the refinement uses, the current one first (None: every frame of the
+            sample). 1 is the single-frame control: the current frame's local volume alone, no
+            temporal cost volume (the detector still sees all its frames).
         share_backbone: reuse the detector's image features (True), as the paper does.
         freeze_proposal_detector: keep the detector frozen (eval mode, no gradients).
         proposal_source: training proposals, ``'detector' | 'noisy_gt' | 'both'``.
@@ -61,7 +64,8 @@ class DORT(BaseDetector):
     """
 
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
-                 view_transformer: dict | None = None, num_iters: int = 3, share_backbone: bool = True,
+                 view_transformer: dict | None = None, num_iters: int = 3, num_frames: int | None = None,
+                 share_backbone: bool = True,
                  freeze_proposal_detector: bool = True, proposal_source: str = "detector",
                  noisy_gt: dict | None = None, max_proposals: int = 100, match_distance: float = 2.0,
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
@@ -86,6 +90,9 @@ class DORT(BaseDetector):
         self.refine_head = MODELS.build(refine_head)
         self.noisy_gt = MODELS.build(noisy_gt) if noisy_gt else None
         self.num_iters = num_iters
+        if num_frames is not None and int(num_frames) < 1:
+            raise ValueError(f"DORT: num_frames must be >= 1 or None, got {num_frames}")
+        self.num_frames = None if num_frames is None else int(num_frames)
         self.freeze_proposal_detector = freeze_proposal_detector
         self.proposal_source = proposal_source
         self.max_proposals = max_proposals
@@ -215,9 +222,19 @@ class DORT(BaseDetector):
         return targets, matched
 
     # ------------------------------------------------------------------ refinement
+    def _frames_used(self, frustum: dict, batch: dict) -> tuple:
+        """The frustum and the batch's per-frame tensors cut to the first ``num_frames`` frames."""
+        n = self.num_frames
+        if n is None:
+            return frustum, batch
+        per_frame = ("cam2ref", "ref2cur", "intrinsics", "ida", "time_offsets", "frame_valid")
+        return ({k: v[:, :n] for k, v in frustum.items()},
+                dict(batch, **{k: batch[k][:, :n] for k in per_frame if k in batch}))
+
     def _refine(self, boxes, batch_idx, feats, batch, gt_velocity=None):
         fr = feats["dort_frustum"]
-        extract = lambda b: self.roi_extractor(b, batch_idx, fr["frustum"], batch, fr["depth_bins"],  # noqa: E731
+        frustum, batch = self._frames_used(fr["frustum"], batch)
+        extract = lambda b: self.roi_extractor(b, batch_idx, frustum, batch, fr["depth_bins"],  # noqa: E731
                                                fr["stride"], gt_velocity=gt_velocity)[0]
         time_offsets = batch["time_offsets"].to(boxes)[batch_idx]
         frame_valid = batch["frame_valid"].to(boxes.device)[batch_idx]

@@ -1,0 +1,314 @@
+"""The DORT paper's tables, measured like the paper on the synthetic data (known truth, 3+ seeds).
+
+One command, resumable: every finished stage (a detector trained, a DORT variant trained for one
+seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
+
+1. Each proposal detector (the BEVDepth-style 2-keyframe model of the demo, the PGD-style model)
+   is trained once for ``--detector-iters`` iterations and frozen.
+2. Around it, each DORT variant is trained for ``--dort-iters`` iterations with every seed of
+   ``--seeds`` (the seed fixes the data order and the initialisation of the refinement):
+
+   * Table 5 analog (object motion, BEVDepth): ``static``, ``pred``, ``gt`` object motion and a
+     1-frame control (``single_frame``: the current frame's local volume only, no temporal cost
+     volume).
+   * Table 4 analog (local volume): PGD alone, PGD + local volume (1 frame, 1 iteration), PGD +
+     DORT; BEVDepth alone, BEVDepth + DORT (the ``pred`` row of Table 5).
+   * Fig. 5 analog: ``pred`` and ``static`` evaluated after 0..5 refinement iterations (the model
+     trained with 3; 0 is the proposals).
+   * Tracking: every row carries AMOTA, AMOTP and recall of the same tracker fed the detector's
+     boxes or DORT's refined boxes and velocities.
+3. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
+   difference over seeds with its standard error (``dort_plugin.analysis.statistics``).
+
+Writes ``<out>/paper_tables.json`` and ``<out>/paper_tables.md`` (the section docs/results.md
+includes)::
+
+    python benchmarks/paper_tables.py --out docs/results [--seeds 0 1 2] \\
+        [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables]
+
+``--smoke`` runs every stage for 2 iterations, 1 seed, on a tiny generated dataset in a temporary
+directory (its numbers mean nothing; it keeps the script running).
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from dort_plugin import demo  # noqa: E402
+from dort_plugin.analysis.statistics import holds, mean_std, paired_difference  # noqa: E402
+
+METRICS = ("mAP", "mATE", "mAVE", "NDS", "AMOTA", "AMOTP", "recall", "mATE_moving")
+DETECTORS = {
+    "bevdepth": dict(detector=demo.DETECTOR_CONFIG, dort=demo.DORT_CONFIG),
+    "pgd": dict(detector=ROOT / "configs" / "pgd" / "pgd_r18_synthetic.py",
+                dort=ROOT / "configs" / "dort" / "dort_pgd_r18_synthetic.py"),
+}
+# (detector, variant) -> (motion, config overrides). The 1-frame rows keep only the current frame.
+VARIANTS = {
+    ("bevdepth", "static"): ("static", {}),
+    ("bevdepth", "pred"): ("pred", {}),
+    ("bevdepth", "gt"): ("gt", {}),
+    ("bevdepth", "single_frame"): ("pred", {"model.num_frames": 1}),
+    ("pgd", "local_volume"): ("pred", {"model.num_frames": 1, "model.num_iters": 1}),
+    ("pgd", "dort"): ("pred", {}),
+}
+FIG5_VARIANTS = ("pred", "static")
+FIG5_ITERS = (0, 1, 2, 3, 4, 5)
+# The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
+COMPARISONS = [
+    ("table5", "gt", "pred", "mATE_moving", -1),
+    ("table5", "pred", "static", "mATE_moving", -1),
+    ("table5", "pred", "single_frame", "mATE_moving", -1),
+    ("table5", "pred", "static", "mAVE", -1),
+    ("table4.pgd", "dort", "proposal", "NDS", +1),
+    ("table4.pgd", "local_volume", "proposal", "NDS", +1),
+    ("table4.pgd", "dort", "local_volume", "NDS", +1),
+    ("table4.bevdepth", "dort", "proposal", "NDS", +1),
+    ("table4.bevdepth", "dort", "proposal", "AMOTA", +1),
+]
+
+
+class Stages:
+    """Results of finished stages, one JSON file each in ``work``: a rerun skips them."""
+
+    def __init__(self, work: Path):
+        self.work = work
+        work.mkdir(parents=True, exist_ok=True)
+
+    def run(self, name: str, spec: dict, fn):
+        path = self.work / "stages" / f"{name}.json"
+        if path.is_file():
+            saved = json.loads(path.read_text())
+            if saved.get("spec") == spec:
+                return saved["result"]
+        result = fn()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(dict(spec=spec, result=result), indent=2))
+        tmp.replace(path)  # a stage counts as done only once its whole result is on disk
+        return result
+
+
+def row_of(res: dict) -> dict:
+    """The metrics of one evaluation (``demo.evaluate_stage``'s result) that the tables report."""
+    m = res["metrics"]
+    return dict(res["row"], AMOTP=float(m["tracking/AMOTP"]), recall=float(m["tracking/RECALL"]))
+
+
+def with_gt_annotations(cfg) -> None:
+    """``motion='gt'`` looks the ground-truth velocity up at test time too."""
+    pipeline = cfg.test_dataloader.dataset.pipeline
+    if not any(p["type"] == "LoadAnnotations3D" for p in pipeline):
+        pipeline.insert(1, dict(type="LoadAnnotations3D", classes=cfg.get("class_names")))
+
+
+def train_detector(stages: Stages, name: str, root, work: Path, iters: int) -> tuple:
+    """The frozen proposal detector ``name``: its config, checkpoint and evaluated row."""
+    det_cfg = demo.detector_config(root, work / name / "detector", iters, config=DETECTORS[name]["detector"])
+    ckpt = Path(det_cfg.work_dir) / "latest.pth"
+
+    def train():
+        demo.train_stage(det_cfg, seed=0, progress=False)
+        shutil.rmtree(demo.detector_cache_dir(ckpt), ignore_errors=True)  # outputs of an older detector
+        res = demo.evaluate_stage(det_cfg, ckpt, det_cfg.work_dir, progress=False)
+        return dict(row_of(res), usable=demo.detector_is_usable(res["metrics"]))
+
+    row = stages.run(f"{name}_detector", dict(iters=iters), train)
+    if not row["usable"]:
+        print(f"[paper_tables] WARNING: the {name} detector found nothing after {iters} iterations (no class "
+              f"reaches AP {demo.MIN_DETECTOR_AP}): every row built on it is noise; use more --detector-iters",
+              flush=True)
+    return det_cfg, ckpt, row
+
+
+def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: int, work: Path, iters: int):
+    motion, overrides = VARIANTS[(detector, variant)]
+    cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / detector / f"{variant}_seed{seed}", iters,
+                           config=DETECTORS[detector]["dort"])
+    cfg.merge_from_dict(overrides)
+    if motion == "gt":
+        with_gt_annotations(cfg)
+    return cfg
+
+
+def train_and_evaluate(stages: Stages, cfg, detector: str, variant: str, seed: int, iters: int) -> tuple:
+    ckpt = Path(cfg.work_dir) / "latest.pth"
+
+    def run():
+        demo.train_stage(cfg, seed=seed, progress=False)
+        return row_of(demo.evaluate_stage(cfg, ckpt, cfg.work_dir, progress=False))
+
+    spec = dict(iters=iters, seed=seed, detector=version_of(cfg.model.proposal_checkpoint))
+    return stages.run(f"{detector}_{variant}_seed{seed}", spec, run), ckpt
+
+
+def evaluate_after_iterations(stages: Stages, cfg, ckpt, name: str, num_iters: int) -> dict:
+    """The metrics of a trained DORT evaluated with ``num_iters`` refinement iterations."""
+    def run():
+        c = copy.deepcopy(cfg)
+        c.merge_from_dict({"model.num_iters": num_iters})
+        out = Path(cfg.work_dir) / f"iters_{num_iters}"
+        out.mkdir(parents=True, exist_ok=True)
+        return row_of(demo.evaluate_stage(c, ckpt, out, progress=False))
+
+    return stages.run(f"{name}_iters{num_iters}", dict(num_iters=num_iters, ckpt=version_of(ckpt)), run)
+
+
+def version_of(checkpoint) -> str:
+    """Names one version of a checkpoint: a stage built on it is stale once it is rewritten."""
+    path = Path(checkpoint)
+    return f"{path}@{path.stat().st_mtime_ns}" if path.is_file() else f"{path}@absent"
+
+
+def per_seed(rows: list) -> dict:
+    """``{metric: [value per seed]}`` of a list of rows (one per seed)."""
+    return {m: [float(r[m]) for r in rows] for m in METRICS}
+
+
+def lookup(tables: dict, table: str, variant: str) -> dict:
+    node = tables
+    for key in table.split("."):
+        node = node[key]
+    return node[variant]
+
+
+def comparisons(tables: dict) -> list:
+    out = []
+    for table, a, b, metric, sign in COMPARISONS:
+        d = paired_difference(lookup(tables, table, a)[metric], lookup(tables, table, b)[metric])
+        out.append(dict(table=table, a=a, b=b, metric=metric, better="lower" if sign < 0 else "higher",
+                        mean=d["mean"], se=d["se"], n=d["n"], holds_2se=holds(d, sign)))
+    return out
+
+
+def fmt(values: list, digits: int = 4) -> str:
+    s = mean_std(values)
+    return f"{s['mean']:.{digits}f}" if s["n"] == 1 or s["std"] != s["std"] else \
+        f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
+
+
+def markdown(result: dict) -> str:
+    meta = result["meta"]
+    unusable = [d for d, ok in meta["detectors_usable"].items() if not ok]
+    lines = ([f"**NOT A RESULT: the {', '.join(unusable)} detector(s) found nothing; the rows built on them "
+              "are noise.**", ""] if unusable else [])
+    lines += [f"Seeds {meta['seeds']}; detectors trained once for {meta['detector_iters']} iterations "
+             f"(seed 0) and frozen; each DORT variant {meta['dort_iters']} iterations per seed; "
+             f"{meta['wall_minutes']:.0f} min on {meta['machine']}; commit {meta['commit']}. "
+             "Mean ± standard deviation over seeds (the frozen detectors' rows are single runs).", ""]
+    cols = ("mAP", "mATE", "mAVE", "NDS", "AMOTA", "mATE_moving")
+    head = "| row | " + " | ".join(cols) + " |"
+    sep = "| --- |" + " --- |" * len(cols)
+    lines += ["**Table 5 analog (object motion, BEVDepth-style proposals)**", "", head, sep]
+    for v, r in result["table5"].items():
+        lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    lines += ["", "**Table 4 analog (local volume)**", "", head, sep]
+    for det, rows in result["table4"].items():
+        for v, r in rows.items():
+            lines.append(f"| {det} {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    lines += ["", "**Fig. 5 analog (after each refinement iteration; 0 = the proposals)**", "",
+              "| motion | iteration | mATE | mATE_moving | mAVE | NDS |", "| --- | --- | --- | --- | --- | --- |"]
+    for motion, per_iter in result["fig5"].items():
+        for k, r in per_iter.items():
+            lines.append(f"| {motion} | {k} | " + " | ".join(fmt(r[c]) for c in ("mATE", "mATE_moving", "mAVE", "NDS"))
+                         + " |")
+    lines += ["", "**Comparisons (paired over seeds)**", "",
+              "| comparison | metric | mean difference ± SE | holds at 2 SE |", "| --- | --- | --- | --- |"]
+    for c in result["comparisons"]:
+        lines.append(f"| {c['table']}: {c['a']} vs {c['b']} ({c['better']} is better) | {c['metric']} | "
+                     f"{c['mean']:+.4f} ± {c['se']:.4f} | {'yes' if c['holds_2se'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def commit_id() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
+    start = time.time()
+    root = demo.ensure_dataset(root, **dataset_size)
+    stages = Stages(work)
+    detectors = {name: train_detector(stages, name, root, work, args.detector_iters) for name in DETECTORS}
+    rows, checkpoints = {}, {}
+    for seed in args.seeds:
+        for (det, variant) in VARIANTS:
+            det_cfg, det_ckpt, _ = detectors[det]
+            cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters)
+            print(f"[paper_tables] {det} {variant} seed {seed}", flush=True)
+            row, ckpt = train_and_evaluate(stages, cfg, det, variant, seed, args.dort_iters)
+            rows.setdefault((det, variant), []).append(row)
+            checkpoints[(det, variant, seed)] = (cfg, ckpt)
+    table5 = {v: per_seed(rows[("bevdepth", v)]) for v in ("static", "pred", "gt", "single_frame")}
+    table4 = {
+        "pgd": {"proposal": per_seed([detectors["pgd"][2]]), "local_volume": per_seed(rows[("pgd", "local_volume")]),
+                "dort": per_seed(rows[("pgd", "dort")])},
+        "bevdepth": {"proposal": per_seed([detectors["bevdepth"][2]]), "dort": table5["pred"]},
+    }
+    fig5 = {}
+    for variant in FIG5_VARIANTS:
+        per_iter = {}
+        for k in args.fig5_iters:
+            seeds_rows = []
+            for seed in args.seeds:
+                cfg, ckpt = checkpoints[("bevdepth", variant, seed)]
+                seeds_rows.append(evaluate_after_iterations(stages, cfg, ckpt, f"bevdepth_{variant}_seed{seed}", k))
+            per_iter[str(k)] = per_seed(seeds_rows)
+        fig5[variant] = per_iter
+    tables = dict(table5=table5, table4=table4)
+    result = dict(table5=table5, table4=table4, fig5=fig5, comparisons=comparisons(tables),
+                  meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
+                            wall_minutes=(time.time() - start) / 60, commit=commit_id(),
+                            detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
+                            machine=args.machine))
+    out.mkdir(parents=True, exist_ok=True)
+    for name, text in (("paper_tables.json", json.dumps(result, indent=2)), ("paper_tables.md", markdown(result))):
+        tmp = out / (name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(out / name)
+    print(markdown(result))
+    print(f"[paper_tables] wrote {out / 'paper_tables.json'} and {out / 'paper_tables.md'} "
+          f"in {(time.time() - start) / 60:.1f} min")
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs/results", help="where paper_tables.json / .md go")
+    parser.add_argument("--root", default="data/synthetic", help="the synthetic dataset (generated when absent)")
+    parser.add_argument("--work-dir", default="work_dirs/paper_tables", help="checkpoints and finished stages")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--detector-iters", type=int, default=2 * demo.DETECTOR_ITERS)
+    parser.add_argument("--dort-iters", type=int, default=demo.DORT_ITERS)
+    parser.add_argument("--fig5-iters", type=int, nargs="+", default=list(FIG5_ITERS))
+    parser.add_argument("--machine", default="the 2-core CPU machine", help="named in the tables' caption")
+    parser.add_argument("--smoke", action="store_true", help="2 iterations, 1 seed, a tiny dataset")
+    args = parser.parse_args(argv)
+    if len(args.seeds) < 3 and not args.smoke:
+        print(f"paper_tables: warning: {len(args.seeds)} seed(s); a comparison needs at least 3 to be judged",
+              file=sys.stderr)
+    if args.smoke:
+        args.seeds, args.detector_iters, args.dort_iters, args.fig5_iters = [0], 2, 2, [0, 1]
+        with tempfile.TemporaryDirectory() as tmp:
+            run(args, Path(tmp) / "data", Path(tmp) / "work", Path(tmp) / "out",
+                dict(scenes=2, samples_per_scene=3))
+        return 0
+    run(args, args.root, Path(args.work_dir), Path(args.out), {})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
