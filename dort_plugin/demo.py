@@ -30,6 +30,7 @@ DORT_CONFIG = REPO / "configs" / "dort" / "dort_bevdepth_r18_synthetic.py"  # wr
 DEFAULT_ROOT = Path("data/synthetic")
 VERSION = "v1.0-trainval"
 MOVING_SPEED = 0.5  # m/s: above this a ground-truth object counts as moving
+SCORE_THR = 0.3  # the pictures draw predictions scoring at least this (the tracker's threshold)
 
 
 def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int = 20) -> Path:
@@ -164,8 +165,9 @@ def format_table(rows: dict) -> str:
     return "\n".join(lines)
 
 
-def pictures(root, out_dir, infos, predictions, tracks_json, version: str = VERSION) -> list:
-    """Six cameras with GT and DORT boxes, a BEV plot of a scene's tracks, the depth-bias plot."""
+def pictures(root, out_dir, infos, predictions, tracks_json, version: str = VERSION, proposals=None) -> list:
+    """Six cameras with GT, proposals (``proposals``: the detector's predictions) and DORT boxes,
+    a BEV plot of a scene's tracks, the depth-bias plot."""
     import cv2
 
     from dort_plugin.commands.analyze import depth_bias_report
@@ -176,11 +178,15 @@ def pictures(root, out_dir, infos, predictions, tracks_json, version: str = VERS
     paths = []
     info = infos[len(infos) // 2]
     pred = next(p for p in predictions if p["sample_token"] == info["token"])
-    keep = pred["scores"].numpy() >= 0.3
-    cv2.imwrite(str(out_dir / "cameras.png"), render_sample(root, info, pred["boxes"].numpy()[keep]))
+    keep = pred["scores"].numpy() >= SCORE_THR
+    props = next((p for p in proposals or [] if p["sample_token"] == info["token"]), None)
+    props = None if props is None else props["boxes"].numpy()[props["scores"].numpy() >= SCORE_THR]
+    cv2.imwrite(str(out_dir / "cameras.png"), render_sample(root, info, pred["boxes"].numpy()[keep], score_thr=SCORE_THR,
+                                                            proposal_boxes=props, pred_label="DORT"))
     paths.append(out_dir / "cameras.png")
     tracks, _ = read_results(str(tracks_json))
-    cv2.imwrite(str(out_dir / "tracks_bev.png"), render_scene(infos, info, tracks))
+    scene_end = max((i for i in infos if i["scene_token"] == info["scene_token"]), key=lambda i: i["timestamp"])
+    cv2.imwrite(str(out_dir / "tracks_bev.png"), render_scene(infos, scene_end, tracks, SCORE_THR))
     paths.append(out_dir / "tracks_bev.png")
     all_infos = NuScenesDataset(root, version, "all", info_file=f"dort_infos_{version}.json").infos
     depth_bias_report(all_infos, out_dir / "depth_bias")
@@ -210,37 +216,52 @@ def evaluate_existing(config, checkpoint, root, version, work_dir, progress: boo
 def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", budget_minutes: float = 10.0, scenes: int = 10,
              seed: int = 0, progress: bool = True, samples_per_scene: int = 20) -> dict:
     """The whole demo; returns the table rows and the picture paths."""
+    from dort_plugin.vis.report import StageLog, write_report
     start = time.time()
+    stages = StageLog(Path(work_dir), dict(root=root, work_dir=work_dir, budget_minutes=budget_minutes, scenes=scenes,
+                                           seed=seed, samples_per_scene=samples_per_scene))
     root = ensure_dataset(root, scenes, seed, samples_per_scene)
+    stages.done("synthetic dataset (generated if absent) and its info cache",
+                f"dort synth --out {root} --scenes {scenes} --seed {seed} --samples-per-scene {samples_per_scene} "
+                f"&& dort create-infos --root {root} --version {VERSION}")
     work = Path(work_dir)
     det_cfg = detector_config(root, work / "detector", budget_minutes * 0.5)
     print(f"[demo] training the proposal detector (BEVDepth-style, 2 keyframes) for {budget_minutes * 0.5:.1f} min")
     det_ckpt = train_stage(det_cfg, seed, progress)
+    stages.trained("train the proposal detector", det_cfg, seed)
     shutil.rmtree(detector_cache_dir(det_ckpt), ignore_errors=True)  # a new detector: its old outputs go
     rows, results = {}, {}
     print("[demo] evaluating the proposal detector")
     results["proposal detector"] = evaluate_stage(det_cfg, det_ckpt, work / "detector", progress)
+    stages.evaluated("evaluate the proposal detector", det_cfg, det_ckpt)
     # The other half of the budget: the detector's outputs on the training set once, then the two
     # DORT variants for equal shares of what is left.
     print("[demo] caching the frozen detector's frustum and proposals for DORT's training set")
     cache_s = fill_detector_cache(dort_config(det_cfg, det_ckpt, "pred", work / "dort_cache_fill", 0), progress)
+    stages.done("cache the detector's outputs on DORT's training set", "dort_plugin.demo.fill_detector_cache (Python)")
     dort_minutes = max(budget_minutes * 0.5 - cache_s / 60, budget_minutes * 0.1) / 2
     for motion in ("static", "pred"):
         name = f"DORT ({motion} motion)"
         cfg = dort_config(det_cfg, det_ckpt, motion, work / f"dort_{motion}", dort_minutes)
         print(f"[demo] training {name} for {dort_minutes:.1f} min")
         ckpt = train_stage(cfg, seed, progress)
+        stages.trained(f"train {name}", cfg, seed)
         print(f"[demo] evaluating {name}")
         results[name] = evaluate_stage(cfg, ckpt, work / f"dort_{motion}", progress)
+        stages.evaluated(f"evaluate {name}", cfg, ckpt)
     rows = {k: v["row"] for k, v in results.items()}
     final = results["DORT (pred motion)"]
-    paths = pictures(root, work, final["infos"], final["predictions"], work / "dort_pred" / "tracks.json")
+    paths = pictures(root, work, final["infos"], final["predictions"], work / "dort_pred" / "tracks.json",
+                     proposals=results["proposal detector"]["predictions"])
+    stages.done("pictures")
     (work / "table.json").write_text(json.dumps(rows, indent=2))
+    report = write_report(work, rows, paths, stages)
     print()
     print(format_table(rows))
     print(f"\n(mATE_moving: translation error over ground-truth objects faster than {MOVING_SPEED} m/s)")
     print("pictures:")
     for p in paths:
         print(f"  {p}")
+    print(f"  {report} (the table, pictures, training curves and stages on one page)")
     print(f"[demo] finished in {(time.time() - start) / 60:.1f} min")
-    return dict(rows=rows, pictures=paths)
+    return dict(rows=rows, pictures=paths, report=report)

@@ -1,8 +1,8 @@
 """``dort vis``: one sample's six cameras with projected boxes beside a BEV plot, or a scene's tracks.
 
-``--scene`` draws every key frame of the sample's scene in the sample's reference frame instead:
-ground-truth instances (or, with tracking ``--results``, the tracks) as coloured tracks with
-velocity arrows.
+``--scene`` draws the sample's scene from its first key frame up to the sample, in the sample's
+reference frame, instead: ground-truth instances (or, with tracking ``--results``, the tracks over
+the ground truth, with their ID switches) as coloured tracks with fading trails and velocity arrows.
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--results", default=None, help="detection or tracking results JSON (nuScenes submission format)")
     p.add_argument("--score-thr", type=float, default=0.3, help="draw predictions above this score")
     p.add_argument("--scene", action="store_true",
-                   help="BEV of all key frames of the sample's scene (GT instances or --results tracks)")
+                   help="BEV of the sample's scene up to the sample (GT instances or --results tracks)")
     p.add_argument("--out", required=True, help="output PNG")
     p.set_defaults(func=run)
 
@@ -72,8 +72,9 @@ def load_predictions(results: dict, tracking: bool, info: dict, score_thr: float
     return boxes, (np.asarray(table.track_names, dtype=object)[table.track[keep]] if tracking else None)
 
 
-def render_sample(root, info: dict, pred_boxes=None, track_ids=None, bev_range: float = 50.0) -> np.ndarray:
-    """Camera tiles with GT (and predictions), and a BEV panel of the same height on the right.
+def render_sample(root, info: dict, pred_boxes=None, track_ids=None, bev_range: float = 50.0,
+                  score_thr: float | None = None, proposal_boxes=None, pred_label: str = "predictions") -> np.ndarray:
+    """Camera tiles with GT (and predictions), a BEV panel of the same height, and a legend.
 
     Args:
         root: dataset root (the info's paths are relative to it).
@@ -81,18 +82,19 @@ def render_sample(root, info: dict, pred_boxes=None, track_ids=None, bev_range: 
         pred_boxes: (K, 9) reference-frame predictions, optional.
         track_ids: (K,) track ids of tracking results (BEV colours), optional.
         bev_range: half-size of the BEV square, metres.
+        score_thr: the threshold the predictions passed (stated on the picture).
+        proposal_boxes: (P, 9) proposals of the detector DORT refined, optional.
+        pred_label: legend text of the predictions.
     """
     from dort_plugin.datasets.transforms import LoadMultiViewImages
-    from dort_plugin.vis import draw_bev, draw_camera_tiles
+    from dort_plugin.vis.sample_figure import draw_sample_figure
 
     images = LoadMultiViewImages(data_root=str(root))({"frames": [info], "frame_valid": [True]})["img"][0]
     cams = [info["cams"][cam] for cam in CAMERAS]
     gt = np.asarray(info["ann"]["boxes"], dtype=np.float64).reshape(-1, 9)
-    tiles = draw_camera_tiles(images, cams, gt_boxes=gt, pred_boxes=pred_boxes, names=CAMERAS)
-    bev = draw_bev(pred_boxes, track_ids=track_ids, gt_boxes=gt,
-                   extent=(-bev_range, bev_range, -bev_range, bev_range), px_per_m=tiles.shape[0] / (2 * bev_range))
-    bev = cv2.resize(bev, (tiles.shape[0], tiles.shape[0]), interpolation=cv2.INTER_AREA)
-    return np.concatenate([tiles, bev], axis=1)
+    return draw_sample_figure(images, cams, gt_boxes=gt, pred_boxes=pred_boxes, proposal_boxes=proposal_boxes,
+                              track_ids=track_ids, names=CAMERAS, bev_range=bev_range, score_thr=score_thr,
+                              pred_label=pred_label)
 
 
 def _integer_ids(names, index: dict) -> np.ndarray:
@@ -102,36 +104,40 @@ def _integer_ids(names, index: dict) -> np.ndarray:
 
 def render_scene(infos: list, anchor: dict, results: dict | None = None, score_thr: float = 0.3,
                  source: str = "results") -> np.ndarray:
-    """BEV of every key frame of ``anchor``'s scene, in ``anchor``'s reference frame.
+    """BEV of ``anchor``'s scene from its first key frame up to ``anchor`` ("now"), in ``anchor``'s
+    reference frame.
 
     Args:
         infos: sample infos (those of ``anchor``'s scene are drawn, in time order).
-        anchor: the info whose reference frame the picture shows.
+        anchor: the info whose reference frame the picture shows, and its last frame.
         results: tracking results (:func:`read_results`); without them the ground-truth
-            instances are the tracks, with them the predicted tracks are, over the GT in green.
+            instances are the tracks, with them the predicted tracks are, over the GT in grey,
+            with their ID switches marked.
         score_thr: keep predicted boxes scoring at least this.
         source: results file name for error messages.
     """
     from dort_plugin.structures.boxes import transform_boxes
     from dort_plugin.structures.transforms import invert_transform
-    from dort_plugin.vis import draw_bev
+    from dort_plugin.vis.tracks_bev import SceneFrame, draw_tracks_bev
 
-    scene = sorted((i for i in infos if i["scene_token"] == anchor["scene_token"]), key=lambda i: i["timestamp"])
+    scene = sorted((i for i in infos if i["scene_token"] == anchor["scene_token"]
+                    and i["timestamp"] <= anchor["timestamp"]), key=lambda i: i["timestamp"])
     global2anchor = invert_transform(anchor["ego2global"])
-    gt, gt_ids, tracks, track_ids, instance_index, track_index = [], [], [], [], {}, {}
+    frames, instance_index, track_index = [], {}, {}
     for info in scene:
         to_anchor = global2anchor @ np.asarray(info["ego2global"], dtype=np.float64)
-        boxes = np.asarray(info["ann"]["boxes"], dtype=np.float64).reshape(-1, 9)
-        gt.append(transform_boxes(boxes, to_anchor))
-        gt_ids.append(_integer_ids(info["ann"]["instance_tokens"], instance_index))
+        ego_pose = (to_anchor[0, 3], to_anchor[1, 3], np.arctan2(to_anchor[1, 0], to_anchor[0, 0]))
+        gt = transform_boxes(np.asarray(info["ann"]["boxes"], dtype=np.float64).reshape(-1, 9), to_anchor)
+        gt_ids = _integer_ids(info["ann"]["instance_tokens"], instance_index)
         if results:
             boxes, names = load_predictions(results, True, info, score_thr, source)
-            tracks.append(transform_boxes(boxes, to_anchor))
-            track_ids.append(_integer_ids(names, track_index))
-    gt, gt_ids = np.concatenate(gt), np.concatenate(gt_ids)
+            frames.append(SceneFrame(transform_boxes(boxes, to_anchor), _integer_ids(names, track_index), gt, gt_ids,
+                                     ego_pose))
+        else:
+            frames.append(SceneFrame(gt, gt_ids, ego_pose=ego_pose))
     if results:
-        return draw_bev(np.concatenate(tracks), track_ids=np.concatenate(track_ids), gt_boxes=gt)
-    return draw_bev(gt, track_ids=gt_ids)
+        return draw_tracks_bev(frames, score_thr=score_thr)
+    return draw_tracks_bev(frames, track_label="ground-truth instance (one colour each)")
 
 
 def run(args) -> int:
@@ -149,7 +155,8 @@ def run(args) -> int:
     if results is not None:
         pred_boxes, names = load_predictions(results, tracking, info, args.score_thr, args.results)
         track_ids = None if names is None else _integer_ids(names, {})
-    picture = render_sample(args.root, info, pred_boxes, track_ids)
+    picture = render_sample(args.root, info, pred_boxes, track_ids,
+                            score_thr=args.score_thr if results is not None else None)
     what = f"sample {info['token']} ({info['scene_name']}), {len(info['ann']['boxes'])} GT boxes"
     return _write(args.out, picture, what + (f", {len(pred_boxes)} predictions" if args.results else ""))
 

@@ -7,7 +7,7 @@ import numpy as np
 from dort_plugin.structures.boxes import BOX_EDGES, box_corners
 from dort_plugin.structures.camera import project_points
 from dort_plugin.structures.transforms import apply_transform
-from dort_plugin.vis.colors import GT_COLOR, PRED_COLOR, TEXT_COLOR
+from dort_plugin.vis.colors import GT_COLOR, PRED_COLOR, PROPOSAL_COLOR, TEXT_COLOR
 
 NEAR = 0.1  # metres: edges are clipped at this depth so boxes beside the camera still draw
 FRONT_FACE = (0, 3, 7, 4)  # corner indices of the box's +x face (boxes.CORNER_SIGNS)
@@ -58,7 +58,7 @@ def draw_boxes_on_image(img: np.ndarray, boxes, cam: dict, color: tuple, thickne
     return img
 
 
-def draw_camera_tiles(images, cams, gt_boxes=None, pred_boxes=None, names=None) -> np.ndarray:
+def draw_camera_tiles(images, cams, gt_boxes=None, pred_boxes=None, names=None, proposal_boxes=None) -> np.ndarray:
     """Six camera images tiled 2 x 3 (network camera order) with projected 3D boxes.
 
     Args:
@@ -68,6 +68,7 @@ def draw_camera_tiles(images, cams, gt_boxes=None, pred_boxes=None, names=None) 
         gt_boxes: (M, 9) reference-frame ground truth, drawn green.
         pred_boxes: (K, 9) reference-frame predictions, drawn orange.
         names: N captions (e.g. camera names).
+        proposal_boxes: (P, 9) the proposal detector's boxes, drawn violet between the two.
 
     Returns:
         (2 H, 3 W, 3) uint8 BGR picture (images are resized to the first one's size).
@@ -80,6 +81,8 @@ def draw_camera_tiles(images, cams, gt_boxes=None, pred_boxes=None, names=None) 
         tile = np.ascontiguousarray(img, dtype=np.uint8).copy()
         if gt_boxes is not None:
             draw_boxes_on_image(tile, gt_boxes, cam, GT_COLOR, 1)
+        if proposal_boxes is not None:
+            draw_boxes_on_image(tile, proposal_boxes, cam, PROPOSAL_COLOR, 1)
         if pred_boxes is not None:
             draw_boxes_on_image(tile, pred_boxes, cam, PRED_COLOR, 1)
         if tile.shape[:2] != (h, w):

@@ -59,9 +59,11 @@ def test_vis_command_draws_gt_and_predictions(tmp_path, synthetic_root, version,
     assert main(["vis", "--root", str(synthetic_root), "--version", version, "--sample", token,
                  "--results", str(det), "--score-thr", "0.0", "--out", str(out)]) == 0
     assert token in capsys.readouterr().out
-    img = cv2.imread(str(out))
+    picture = cv2.imread(str(out))
     h, w = 112, 192
-    assert img.shape == (2 * h, 3 * w + 2 * h, 3)  # 2 x 3 tiles and a square BEV panel
+    assert picture.shape[1] == 3 * w + 2 * h and picture.shape[0] > 2 * h  # 2 x 3 tiles, a square BEV, a legend
+    img, legend = picture[:2 * h], picture[2 * h:]
+    assert count(legend, GT_COLOR) > 5 and count(legend, PRED_COLOR) > 5  # both named in the legend
     assert count(img[:, :3 * w], GT_COLOR) > 200 and count(img[:, :3 * w], PRED_COLOR) > 200
     assert count(img[:, 3 * w:], GT_COLOR) > 50 and count(img[:, 3 * w:], PRED_COLOR) > 50
 
@@ -101,7 +103,7 @@ def test_scene_mode_draws_tracks(tmp_path, synthetic_root, version, infos):
                 "--out", str(tmp_path / name)] + (["--results", str(results)] if results else [])
         assert main(args) == 0
         img = cv2.imread(str(tmp_path / name))
-        assert img.shape[0] == img.shape[1] and len(np.unique(img.reshape(-1, 3), axis=0)) > 20  # many track colours
+        assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20  # many track colours
     with pytest.raises(SystemExit, match="tracks need tracking results"):
         main(["vis", "--root", str(synthetic_root), "--version", version, "--scene",
               "--results", str(gt_submission(tmp_path, infos)), "--out", str(tmp_path / "x.png")])
