@@ -168,8 +168,8 @@ def draw_tracks_bev(frames, score_thr: float | None = None, max_side: int = 1000
         draw_grid(img, canvas, grid)
     _draw_gt(img, canvas, frames)
     ego = canvas.pixels(np.asarray([f.ego_pose[:2] for f in frames], dtype=np.float64))
-    if len(ego) > 1:
-        cv2.polylines(img, [ego.reshape(-1, 1, 2)], False, faded(EGO_COLOR, 0.5), 1, cv2.LINE_AA)
+    for p in ego[:-1]:  # dots, not a line: the ego's path must not read as a grey GT trail
+        cv2.circle(img, tuple(int(c) for c in p), 2, EGO_COLOR, -1, cv2.LINE_AA)
     num_tracks = _draw_tracks(img, canvas, frames)
     switches = find_id_switches(frames)
     for s in switches:
@@ -182,7 +182,7 @@ def draw_tracks_bev(frames, score_thr: float | None = None, max_side: int = 1000
     if any(len(f.gt_boxes) for f in frames):
         entries += [LegendEntry("ground truth (trail, last box)", TRACK_GT_COLOR, "box"),
                     LegendEntry("ID switch: a GT object changes track", ID_SWITCH_COLOR, "cross")]
-    entries.append(LegendEntry("ego (trail, now)", EGO_COLOR, "triangle"))
+    entries.append(LegendEntry("ego now (dots: its past positions)", EGO_COLOR, "triangle"))
     note = f"{len(frames)} frames, {num_tracks} tracks"
     if any(len(f.gt_boxes) for f in frames):
         note += f", {len(switches)} ID switches"

@@ -23,6 +23,13 @@ def test_demo_runs_every_stage_and_writes_the_table_and_pictures(tmp_path, capsy
     for path in out["pictures"]:
         image = cv2.imread(str(path))
         assert image is not None and image.size > 0 and np.ptp(image) > 0, path  # a real picture
+    # report.html: static, every image it shows exists, each stage's time and command are there.
+    from tests.vis.test_report import check_static_page
+    assert out["report"] == tmp_path / "work" / "report.html"
+    page = check_static_page(out["report"])
+    assert {"cameras.png", "tracks_bev.png", "detector/curves.png", "dort_pred/curves.png"} <= set(page.images)
+    text = " ".join(page.text)
+    assert "train DORT (pred motion)" in text and "dort train" in text and "dort demo --root" in text
     # The frozen detector ran once over the training scene (4 samples) for both DORT variants.
     cache = tmp_path / "work" / "detector" / "dort_cache"
     assert len(list(cache.glob("*.pt"))) == 4 and (cache / "meta.json").is_file()
