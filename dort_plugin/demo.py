@@ -181,8 +181,9 @@ def pictures(root, out_dir, infos, predictions, tracks_json, version: str = VERS
     keep = pred["scores"].numpy() >= SCORE_THR
     props = next((p for p in proposals or [] if p["sample_token"] == info["token"]), None)
     props = None if props is None else props["boxes"].numpy()[props["scores"].numpy() >= SCORE_THR]
-    cv2.imwrite(str(out_dir / "cameras.png"), render_sample(root, info, pred["boxes"].numpy()[keep], score_thr=SCORE_THR,
-                                                            proposal_boxes=props, pred_label="DORT"))
+    cv2.imwrite(str(out_dir / "cameras.png"), render_sample(root, info, pred["boxes"].numpy()[keep],
+                                                            score_thr=SCORE_THR, proposal_boxes=props,
+                                                            pred_label="DORT"))
     paths.append(out_dir / "cameras.png")
     tracks, _ = read_results(str(tracks_json))
     scene_end = max((i for i in infos if i["scene_token"] == info["scene_token"]), key=lambda i: i["timestamp"])
