@@ -8,6 +8,9 @@ the tables. Times are CPU seconds of this process (the machine may be shared). T
 200k predictions (the devkit needs tens of seconds for detection and many minutes for tracking).
 
     OMP_NUM_THREADS=1 python benchmarks/bench_eval.py [--scenes 38] [--skip-devkit-tracking]
+
+``--smoke`` runs the same comparison on 2 scenes of 8 samples with 10 objects, so the test suite
+keeps the benchmark running; its timings mean nothing.
 """
 from __future__ import annotations
 
@@ -48,9 +51,11 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", type=int, default=38, help="scenes of 40 samples (38: ~1500 samples)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--skip-devkit-tracking", action="store_true", help="time only our tracking")
+    parser.add_argument("--smoke", action="store_true", help="tiny scenes, to check that it runs")
     args = parser.parse_args(argv)
+    scenes, frames, objects = (2, 8, 10) if args.smoke else (args.scenes, 40, 70)
 
-    gt, pred, scene, stamp, ego = random_scenes(args.seed, n_scenes=args.scenes, frames=40, objects=70,
+    gt, pred, scene, stamp, ego = random_scenes(args.seed, n_scenes=scenes, frames=frames, objects=objects,
                                                 fp_rate=1.6, miss_rate=0.2, noise=0.6, spread=60.0,
                                                 tracking=True)
     print(f"{len(gt.tokens)} samples, {len(gt)} ground-truth boxes, {len(pred)} predictions")

@@ -9,6 +9,9 @@ sample tiled, with the ground-truth boxes projected.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_synth.py [--scenes 2] [--samples-per-scene 20] \\
         [--width 400 --height 224] [--frame synth_frame.png]
+
+``--smoke`` generates 2 scenes of 3 samples at 192x112 and saves the frame picture into the
+temporary directory, so the test suite keeps the benchmark running; its speed means nothing.
 """
 from __future__ import annotations
 
@@ -86,6 +89,10 @@ def report(root: Path) -> list[dict]:
     errors = static_triangulation_error(infos)
     for is_moving, values in ((True, errors[True]), (False, errors[False])):
         v = np.asarray(values)
+        if not len(v):  # e.g. one keyframe per scene, or no object of that kind
+            print(f"static-assumption triangulation depth error, {'moving' if is_moving else 'static'} objects: "
+                  "none seen in two consecutive keyframes")
+            continue
         print(f"static-assumption triangulation depth error, {'moving' if is_moving else 'static'} objects: "
               f"median {np.median(v):.2f} m, 75th percentile {np.percentile(v, 75):.2f} m (n={len(v)})")
     return infos
@@ -109,8 +116,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="dataset root (default: a temporary directory)")
     parser.add_argument("--frame", help="save the six cameras of one sample, tiled, to this picture")
+    parser.add_argument("--smoke", action="store_true", help="a tiny dataset, to check that it runs")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
+        if args.smoke:
+            args.scenes, args.samples_per_scene, args.width, args.height = 2, 3, 192, 112
+            args.frame = args.frame or str(Path(tmp) / "synth_frame.png")
         root = Path(args.out or tmp)
         start, start_cpu = time.perf_counter(), time.process_time()
         generate_synthetic_dataset(root, num_scenes=args.scenes, samples_per_scene=args.samples_per_scene,
@@ -123,7 +134,7 @@ def main() -> None:
               f"({cpu:.1f} s), {samples / elapsed:.2f} samples/s wall ({elapsed:.1f} s)")
         infos = report(root)
         if args.frame:
-            save_frame(root, infos[len(infos) // 2 + 3], Path(args.frame))
+            save_frame(root, infos[min(len(infos) // 2 + 3, len(infos) - 1)], Path(args.frame))
 
 
 if __name__ == "__main__":
