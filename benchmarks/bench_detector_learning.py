@@ -1,24 +1,30 @@
-"""Do the proposal detectors learn? Train each on the synthetic data for a fixed CPU budget.
+"""Do the proposal detectors learn? Train each on the synthetic data for a fixed schedule.
 
 For each detector config (BEVDepth-style and PGD-style, synthetic CPU configs) it evaluates the
-untrained model on the val split, trains for ``--minutes`` of wall clock (``train_cfg.max_minutes``;
-the configs' own schedules, warm-up included, are used unchanged), evaluates again, and prints one
-table: mAP, mATE, NDS, car AP, iterations and wall time, before and after. The figures also go to
-a JSON file (``--out``). Needs the synthetic dataset with cached infos::
+untrained model on the val split, trains ``--iters`` iterations (default 360, the demo's detector
+schedule: a seed fixes the result) or, when asked, for ``--minutes`` of wall clock instead (the
+result then depends on the machine's load), with the configs' own warm-up and learning rates,
+evaluates again, and prints one table: mAP, mATE, NDS, car AP, iterations and wall time, before
+and after. The figures also go to a JSON file (``--out``). Needs the synthetic dataset with cached
+infos (``--root``, default the configs' ``data/synthetic``)::
 
     dort synth --out data/synthetic --scenes 10 --seed 0
     dort create-infos --root data/synthetic --version v1.0-trainval
-    OMP_NUM_THREADS=2 python benchmarks/bench_detector_learning.py [--minutes 5] \\
+    OMP_NUM_THREADS=2 python benchmarks/bench_detector_learning.py [--iters 360 | --minutes 5] \\
         [--detectors bevdepth pgd] [--out work_dirs/bench_detector_learning.json] \\
         [--cfg-options KEY=VALUE ...]
 
 Run one detector at a time on a small machine: training uses every core it is given.
+
+``--smoke`` generates a dataset of 2 scenes x 3 samples in a temporary directory and trains each
+detector 2 iterations there, so the test suite keeps the benchmark running; its figures mean nothing.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from registry import CfgOptionsAction, Config  # noqa: E402
 
+from dort_plugin import demo  # noqa: E402
 from dort_plugin.engine.runner import Runner  # noqa: E402
 
 CONFIGS = {
@@ -45,20 +52,23 @@ def evaluate(runner: Runner) -> dict:
     return {**{k: float(metrics[k]) for k in COLUMNS}, "eval_s": time.time() - start}
 
 
-def run_detector(name: str, minutes: float, work_dir: Path, cfg_options: dict, seed: int) -> dict:
-    """Untrained and trained val metrics of one detector, trained for ``minutes`` of wall clock."""
+def run_detector(name: str, iters: int | None, minutes: float | None, work_dir: Path, cfg_options: dict,
+                 seed: int, root: str | None = None) -> dict:
+    """Untrained and trained val metrics of one detector, trained ``iters`` iterations (or, when
+    ``iters`` is None, for ``minutes`` of wall clock) on the dataset at ``root`` (default: the config's)."""
     cfg = Config.fromfile(str(ROOT / CONFIGS[name]))
+    if root is not None:
+        demo._set_root(cfg, root)
     if cfg_options:
         cfg.merge_from_dict(cfg_options)
-    # The budget, not the epoch count, ends training; no evaluation or epoch checkpoints inside it.
-    cfg.merge_from_dict({"train_cfg.max_minutes": minutes, "train_cfg.val_interval": 0})
+    cfg.merge_from_dict(demo.schedule_options(iters, minutes))
     runner = Runner(cfg, work_dir=work_dir / name, seed=seed, device="cpu", progress=False)
     before = evaluate(runner)
     start = time.time()
     runner.train()
     train_s = time.time() - start
     after = evaluate(runner)
-    return {"config": CONFIGS[name], "minutes": minutes, "iterations": runner.iter,
+    return {"config": CONFIGS[name], "max_iters": iters, "minutes": minutes, "iterations": runner.iter,
             "batch_size": cfg["train_dataloader"]["batch_size"], "train_s": train_s,
             "threads": torch.get_num_threads(), "untrained": before, "trained": after}
 
@@ -78,20 +88,37 @@ def format_table(results: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--minutes", type=float, default=5.0,
-                        help="training budget per detector (wall clock)")
+    schedule = parser.add_mutually_exclusive_group()
+    schedule.add_argument("--iters", type=int, default=demo.DETECTOR_ITERS,
+                          help="training iterations per detector (default: the demo's detector schedule)")
+    schedule.add_argument("--minutes", type=float,
+                          help="train for this wall-clock budget per detector instead of --iters")
     parser.add_argument("--detectors", nargs="+", choices=sorted(CONFIGS), default=list(CONFIGS))
     parser.add_argument("--work-dir", default="work_dirs/bench_detector_learning",
                         help="checkpoints and logs, one sub-folder per detector")
     parser.add_argument("--out", default="work_dirs/bench_detector_learning.json", help="JSON of the figures")
+    parser.add_argument("--root", help="dataset root (default: the configs' data_root)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cfg-options", nargs="+", action=CfgOptionsAction, default={}, metavar="KEY=VALUE",
                         help="override entries of every detector's config (for tuning probes)")
+    parser.add_argument("--smoke", action="store_true",
+                        help="2 iterations on a tiny generated dataset, to check that it runs")
     args = parser.parse_args(argv)
+    iters = None if args.minutes is not None else args.iters
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.smoke:
+            args.root = str(demo.ensure_dataset(Path(tmp) / "data", scenes=2, samples_per_scene=3))
+            iters, args.minutes = 2, None
+            args.work_dir, args.out = str(Path(tmp) / "work"), str(Path(tmp) / "figures.json")
+        return run_all(args, iters)
 
+
+def run_all(args, iters: int | None) -> int:
+    """Trains and evaluates every detector of ``args``, prints the table and writes the JSON."""
     results = {}
     for name in args.detectors:
-        results[name] = run_detector(name, args.minutes, Path(args.work_dir), args.cfg_options, args.seed)
+        results[name] = run_detector(name, iters, args.minutes, Path(args.work_dir), args.cfg_options, args.seed,
+                                     args.root)
         print(format_table({name: results[name]}), flush=True)  # each as it finishes
     if len(results) > 1:
         print(format_table(results))
