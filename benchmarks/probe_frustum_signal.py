@@ -23,12 +23,20 @@ BEVDepth-style checkpoint, with nothing trained:
    cheap, and which loss learns (docs/results.md, "What made the refinement learn").
 
     python benchmarks/probe_frustum_signal.py --checkpoint work_dirs/demo/detector/latest.pth
+
+A probe that has nothing to measure (no ground truth in the frustum's range, or no proposal matched
+to a ground truth, as with an untrained detector) says so and is skipped. ``--smoke`` runs the
+probes on a generated 2-scene dataset with an untrained detector in a temporary directory (2 train
+batches, 1 val batch, 2 fitting steps), so the test suite keeps the script running; its figures
+mean nothing.
 """
 from __future__ import annotations
 
 import argparse
 import copy
 import json
+import tempfile
+from pathlib import Path
 
 import torch
 
@@ -119,22 +127,60 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
     net.eval()
     with torch.no_grad():
         pred = net(cost(x_val))[0][:, :2]
-    return dict(loss=loss, beta=beta, steps=steps, centre_error_before=float(y_val.norm(dim=1).mean()),
+    return dict(loss=loss, beta=beta, steps=steps, batch_size=batch_size, centre_error_before=float(y_val.norm(dim=1).mean()),
                 centre_error_after=float((y_val - pred).norm(dim=1).mean()))
+
+
+def untrained_checkpoint(cfg, path, seed: int = 0) -> Path:
+    """Saves the freshly built (untrained, initialised from ``seed``) model of ``cfg`` as a checkpoint
+    at ``path``: what the smoke modes measure in place of a trained one."""
+    from dort_plugin.registry import MODELS
+
+    torch.manual_seed(seed)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": MODELS.build(cfg.model).state_dict()}, path)
+    return path
+
+
+def smoke_setup(tmp) -> tuple:
+    """A generated 2-scene x 3-sample dataset in ``tmp`` and an untrained proposal detector:
+    ``(root, detector config, detector checkpoint)``."""
+    root = demo.ensure_dataset(Path(tmp) / "data", scenes=2, samples_per_scene=3)
+    det_cfg = demo.detector_config(root, Path(tmp) / "detector", 1)
+    return root, det_cfg, untrained_checkpoint(det_cfg, Path(tmp) / "detector" / "untrained.pth")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", required=True, help="a trained bevdepth_r18_2key_synthetic checkpoint")
+    parser.add_argument("--checkpoint", help="a trained bevdepth_r18_2key_synthetic checkpoint")
     parser.add_argument("--root", default="data/synthetic")
     parser.add_argument("--train-batches", type=int, default=80)
     parser.add_argument("--val-batches", type=int, default=20)
+    parser.add_argument("--work-dir", default="work_dirs/probe_frustum_signal")
     parser.add_argument("--out", help="write the figures as JSON here")
+    parser.add_argument("--smoke", action="store_true",
+                        help="an untrained detector on a tiny generated dataset, to check that it runs")
     args = parser.parse_args()
+    if not args.smoke and not args.checkpoint:
+        parser.error("--checkpoint is required (or --smoke)")
+    with tempfile.TemporaryDirectory() as tmp:
+        fit_options = {}
+        if args.smoke:
+            root, _, args.checkpoint = smoke_setup(tmp)
+            args.root, args.work_dir = str(root), str(Path(tmp) / "probe")
+            args.train_batches, args.val_batches = 2, 1
+            fit_options = dict(steps=2, batch_size=8)
+        probe(args, fit_options)
 
+
+def probe(args, fit_options: dict) -> None:
+    """The three probes of the module docstring for ``args.checkpoint``; prints them (and writes
+    ``args.out``). ``fit_options`` override :func:`fit_refine_net`'s schedule."""
     root = demo.ensure_dataset(args.root)
-    det_cfg = demo.detector_config(root, "work_dirs/probe_frustum_signal", 0)
-    cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", "work_dirs/probe_frustum_signal", 0)
+    # The schedule is irrelevant here (nothing is trained); the configs only need a valid one.
+    det_cfg = demo.detector_config(root, args.work_dir, 1)
+    cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", args.work_dir, 1)
     cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None})
     runner = Runner(cfg, work_dir=cfg.work_dir, progress=False)
     model = runner.model.eval()
@@ -150,30 +196,45 @@ def main() -> None:
                 x, y = matched_volumes(model, batch, feats)
                 xs.append(x)
                 ys.append(y)
+            if not xs:
+                raise SystemExit(f"probe_frustum_signal: the {split} split of {root} gave no batch")
             sets[split] = (torch.cat(xs).double(), torch.cat(ys).double())
 
-    err = torch.tensor(depth_rows)
-    depth = dict(boxes=len(err), mode_error_median=float(err[:, 0].abs().median()),
-                 expected_error_median=float(err[:, 1].abs().median()),
-                 share_mode_within_1p5m=float((err[:, 0].abs() < 1.5).double().mean()),
-                 peak_probability_median=float(err[:, 2].median()))
-    flat = {k: (x.flatten(1), y) for k, (x, y) in sets.items()}
-    readout = [ridge_readout(*flat["train"], *flat["val"], lam) for lam in (10.0, 100.0, 1000.0)]
-    fits = [fit_refine_net(model.refine_head.net, *[t.float() for t in sets["train"] + sets["val"]], loss, beta)
-            for loss, beta in (("l1", 0.0), ("laplacian", 0.0), ("laplacian", 1.0))]
-    print(f"depth at {depth['boxes']} val objects: median |error| {depth['mode_error_median']:.2f} m (most "
-          f"likely bin), {depth['expected_error_median']:.2f} m (expected depth); "
-          f"{100 * depth['share_mode_within_1p5m']:.0f}% within 1.5 m; median peak probability "
-          f"{depth['peak_probability_median']:.2f}")
-    print(f"ridge read-out of the BEV centre error ({len(sets['train'][0])} train / {len(sets['val'][0])} val "
-          f"matched proposals, {flat['train'][0].shape[1]} features):")
-    for r in readout:
-        print(f"  lambda {r['lam']:>6.0f}: val R^2 x {r['r2_x']:+.3f} y {r['r2_y']:+.3f}; centre error "
-              f"{r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
-    print("RefineNet fitted alone to the same proposals (200 steps of 128):")
-    for r in fits:
-        name = "L1" if r["loss"] == "l1" else f"Laplacian beta={r['beta']:g}"
-        print(f"  {name:<20} val centre error {r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
+    depth, readout, fits = None, [], []
+    if depth_rows:
+        err = torch.tensor(depth_rows)
+        depth = dict(boxes=len(err), mode_error_median=float(err[:, 0].abs().median()),
+                     expected_error_median=float(err[:, 1].abs().median()),
+                     share_mode_within_1p5m=float((err[:, 0].abs() < 1.5).double().mean()),
+                     peak_probability_median=float(err[:, 2].median()))
+        print(f"depth at {depth['boxes']} val objects: median |error| {depth['mode_error_median']:.2f} m (most "
+              f"likely bin), {depth['expected_error_median']:.2f} m (expected depth); "
+              f"{100 * depth['share_mode_within_1p5m']:.0f}% within 1.5 m; median peak probability "
+              f"{depth['peak_probability_median']:.2f}")
+    else:
+        print("depth at val objects: skipped, no val ground-truth centre lies in a camera within the frustum's "
+              "depth range")
+    counts = {k: len(x) for k, (x, _) in sets.items()}
+    if min(counts.values()) == 0:
+        print(f"ridge read-out and RefineNet fits: skipped, {counts['train']} train / {counts['val']} val "
+              f"proposals matched a ground truth (within {model.match_distance} m, same class); "
+              "is the detector trained?")
+    else:
+        flat = {k: (x.flatten(1), y) for k, (x, y) in sets.items()}
+        readout = [ridge_readout(*flat["train"], *flat["val"], lam) for lam in (10.0, 100.0, 1000.0)]
+        fits = [fit_refine_net(model.refine_head.net, *[t.float() for t in sets["train"] + sets["val"]], loss,
+                               beta, **fit_options)
+                for loss, beta in (("l1", 0.0), ("laplacian", 0.0), ("laplacian", 1.0))]
+        print(f"ridge read-out of the BEV centre error ({counts['train']} train / {counts['val']} val "
+              f"matched proposals, {flat['train'][0].shape[1]} features):")
+        for r in readout:
+            print(f"  lambda {r['lam']:>6.0f}: val R^2 x {r['r2_x']:+.3f} y {r['r2_y']:+.3f}; centre error "
+                  f"{r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
+        print(f"RefineNet fitted alone to the same proposals ({fits[0]['steps']} steps of "
+              f"{fits[0]['batch_size']}):")
+        for r in fits:
+            name = "L1" if r["loss"] == "l1" else f"Laplacian beta={r['beta']:g}"
+            print(f"  {name:<20} val centre error {r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout, refine_net_fits=fits), f,
