@@ -27,7 +27,7 @@ BEVDepth-style checkpoint, with nothing trained:
 A probe that has nothing to measure (no ground truth in the frustum's range, or no proposal matched
 to a ground truth, as with an untrained detector) says so and is skipped. ``--smoke`` runs the
 probes on a generated 2-scene dataset with an untrained detector in a temporary directory (2 train
-batches, 1 val batch, 2 fitting steps), so the test suite keeps the script running; its figures
+batches, 1 val batch, 2 fitting steps, proposals matched within 100 m), so the test suite keeps the script running; its figures
 mean nothing.
 """
 from __future__ import annotations
@@ -131,6 +131,11 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
                 centre_error_after=float((y_val - pred).norm(dim=1).mean()))
 
 
+# An untrained detector's proposals rarely lie within DORT's 2 m of a ground truth: the smoke modes
+# match within 100 m so that every code path runs (their figures mean nothing anyway).
+SMOKE_CFG_OPTIONS = {"model.match_distance": 100.0}
+
+
 def untrained_checkpoint(cfg, path, seed: int = 0) -> Path:
     """Saves the freshly built (untrained, initialised from ``seed``) model of ``cfg`` as a checkpoint
     at ``path``: what the smoke modes measure in place of a trained one."""
@@ -165,23 +170,24 @@ def main() -> None:
     if not args.smoke and not args.checkpoint:
         parser.error("--checkpoint is required (or --smoke)")
     with tempfile.TemporaryDirectory() as tmp:
-        fit_options = {}
+        fit_options, cfg_options = {}, {}
         if args.smoke:
             root, _, args.checkpoint = smoke_setup(tmp)
             args.root, args.work_dir = str(root), str(Path(tmp) / "probe")
             args.train_batches, args.val_batches = 2, 1
-            fit_options = dict(steps=2, batch_size=8)
-        probe(args, fit_options)
+            fit_options, cfg_options = dict(steps=2, batch_size=8), SMOKE_CFG_OPTIONS
+        probe(args, fit_options, cfg_options)
 
 
-def probe(args, fit_options: dict) -> None:
+def probe(args, fit_options: dict, cfg_options: dict) -> None:
     """The three probes of the module docstring for ``args.checkpoint``; prints them (and writes
-    ``args.out``). ``fit_options`` override :func:`fit_refine_net`'s schedule."""
+    ``args.out``). ``fit_options`` override :func:`fit_refine_net`'s schedule, ``cfg_options`` the
+    DORT config."""
     root = demo.ensure_dataset(args.root)
     # The schedule is irrelevant here (nothing is trained); the configs only need a valid one.
     det_cfg = demo.detector_config(root, args.work_dir, 1)
     cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", args.work_dir, 1)
-    cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None})
+    cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None, **cfg_options})
     runner = Runner(cfg, work_dir=cfg.work_dir, progress=False)
     model = runner.model.eval()
 

@@ -10,17 +10,26 @@ trunk per attribute group").
 
     python benchmarks/refinement_error.py --config work_dirs/demo/dort_pred/config.py \\
         --checkpoint work_dirs/demo/dort_pred/latest.pth
+
+With no matched proposal (an untrained detector, or no ground truth faster than ``--min-speed``) it
+says so and measures nothing. ``--smoke`` measures an untrained DORT around an untrained detector on
+a generated 2-scene dataset in a temporary directory (2 batches, proposals matched within 100 m), so the test suite keeps the script
+running; its figures mean nothing.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import tempfile
+from pathlib import Path
 
 import torch
 
+from dort_plugin import demo
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner
-from probe_frustum_signal import batches  # the val batches with annotations, as the probes read them
+# The val batches with annotations, as the probes read them; the smoke mode's untrained models.
+from probe_frustum_signal import SMOKE_CFG_OPTIONS, batches, smoke_setup, untrained_checkpoint
 from registry import Config
 
 BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
@@ -61,18 +70,36 @@ def summarise(centre: torch.Tensor, velocity: torch.Tensor) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", required=True, help="the DORT config (e.g. the work dir's config.py)")
-    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--config", help="the DORT config (e.g. the work dir's config.py)")
+    parser.add_argument("--checkpoint")
     parser.add_argument("--split", default="val")
     parser.add_argument("--batches", type=int, default=100, help="at most this many batches of the training loader's size")
     parser.add_argument("--min-speed", type=float, default=0.0,
                         help="count only proposals matched to ground truth faster than this (m/s)")
+    parser.add_argument("--work-dir", default="work_dirs/refinement_error")
     parser.add_argument("--out", help="write the figures as JSON here")
+    parser.add_argument("--smoke", action="store_true",
+                        help="an untrained DORT on a tiny generated dataset, to check that it runs")
     args = parser.parse_args()
+    if not args.smoke and not (args.config and args.checkpoint):
+        parser.error("--config and --checkpoint are required (or --smoke)")
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.smoke:
+            _, det_cfg, det_ckpt = smoke_setup(tmp)
+            cfg = demo.dort_config(det_cfg, det_ckpt, "pred", Path(tmp) / "dort", 1)
+            cfg.merge_from_dict(SMOKE_CFG_OPTIONS)
+            args.checkpoint = untrained_checkpoint(cfg, Path(tmp) / "dort" / "untrained.pth")
+            args.work_dir, args.batches = str(Path(tmp) / "refinement_error"), 2
+        else:
+            cfg = Config.fromfile(args.config)
+        measure(cfg, args)
 
-    cfg = Config.fromfile(args.config)
+
+def measure(cfg: Config, args) -> None:
+    """Prints (and writes to ``args.out``) the refinement errors of DORT ``cfg`` with the weights of
+    ``args.checkpoint`` on ``args.split``."""
     cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None})
-    runner = Runner(cfg, work_dir="work_dirs/refinement_error", progress=False)
+    runner = Runner(cfg, work_dir=args.work_dir, progress=False)
     model = runner.model
     state = load_checkpoint(args.checkpoint)
     model.load_state_dict(state.get("state_dict", state))
@@ -83,6 +110,12 @@ def main() -> None:
             c, v = refinement_errors(model, batch, args.min_speed)
             centres.append(c)
             velocities.append(v)
+    if not sum(len(c) for c in centres):
+        print(f"0 matched proposals on {args.split} ({len(centres)} batches): no proposal lies within "
+              f"{model.match_distance} m of a same-class ground truth"
+              + (f" faster than {args.min_speed} m/s" if args.min_speed > 0 else "")
+              + "; nothing to measure (is the detector trained?)")
+        return
     out = summarise(torch.cat(centres), torch.cat(velocities))
     print(f"{out['proposals']} matched proposals on {args.split}")
     print("centre error (m), proposal then each iteration:", " ".join(f"{x:.3f}" for x in out["centre_error"]))
