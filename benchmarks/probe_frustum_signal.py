@@ -27,8 +27,8 @@ BEVDepth-style checkpoint, with nothing trained:
 A probe that has nothing to measure (no ground truth in the frustum's range, or no proposal matched
 to a ground truth, as with an untrained detector) says so and is skipped. ``--smoke`` runs the
 probes on a generated 2-scene dataset with an untrained detector in a temporary directory (2 train
-batches, 1 val batch, 2 fitting steps, proposals matched within 100 m), so the test suite keeps the script running; its figures
-mean nothing.
+batches, 1 val batch, 2 fitting steps, proposals matched within 100 m), so the test suite keeps the
+script running; its figures mean nothing.
 """
 from __future__ import annotations
 
@@ -127,7 +127,8 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
     net.eval()
     with torch.no_grad():
         pred = net(cost(x_val))[0][:, :2]
-    return dict(loss=loss, beta=beta, steps=steps, batch_size=batch_size, centre_error_before=float(y_val.norm(dim=1).mean()),
+    return dict(loss=loss, beta=beta, steps=steps, batch_size=batch_size,
+                centre_error_before=float(y_val.norm(dim=1).mean()),
                 centre_error_after=float((y_val - pred).norm(dim=1).mean()))
 
 

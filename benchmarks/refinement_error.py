@@ -13,8 +13,8 @@ trunk per attribute group").
 
 With no matched proposal (an untrained detector, or no ground truth faster than ``--min-speed``) it
 says so and measures nothing. ``--smoke`` measures an untrained DORT around an untrained detector on
-a generated 2-scene dataset in a temporary directory (2 batches, proposals matched within 100 m), so the test suite keeps the script
-running; its figures mean nothing.
+a generated 2-scene dataset in a temporary directory (2 batches, proposals matched within 100 m), so
+the test suite keeps the script running; its figures mean nothing.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner
 # The val batches with annotations, as the probes read them; the smoke mode's untrained models.
 from probe_frustum_signal import SMOKE_CFG_OPTIONS, batches, smoke_setup, untrained_checkpoint
-from registry import Config
+from registry import CfgOptionsAction, Config
 
 BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
 
@@ -76,6 +76,8 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=100, help="at most this many batches of the training loader's size")
     parser.add_argument("--min-speed", type=float, default=0.0,
                         help="count only proposals matched to ground truth faster than this (m/s)")
+    parser.add_argument("--cfg-options", nargs="+", action=CfgOptionsAction, default={}, metavar="KEY=VALUE",
+                        help="override entries of the DORT config (e.g. model.match_distance=1.0)")
     parser.add_argument("--work-dir", default="work_dirs/refinement_error")
     parser.add_argument("--out", help="write the figures as JSON here")
     parser.add_argument("--smoke", action="store_true",
@@ -92,6 +94,7 @@ def main() -> None:
             args.work_dir, args.batches = str(Path(tmp) / "refinement_error"), 2
         else:
             cfg = Config.fromfile(args.config)
+        cfg.merge_from_dict(args.cfg_options)
         measure(cfg, args)
 
 

@@ -18,7 +18,8 @@ SCRIPTS = sorted((ROOT / "benchmarks").glob("*.py"))
 
 # A line each script prints only when it got to its figures (checked as substrings of stdout).
 PRINTS = {
-    "bench_detector_learning.py": ["detector   model", "bevdepth   trained", "pgd        trained", "figures written to"],
+    "bench_detector_learning.py": ["detector   model", "bevdepth   trained", "pgd        trained",
+                                   "figures written to"],
     "bench_dort_cost.py": ["local GFLOPs", "paper: 25.2 GFLOPs"],
     "bench_eval.py": ["detection: devkit", "tracking: devkit", "max |diff|"],
     "bench_synth.py": ["samples/s of CPU time", "static-assumption triangulation depth error, moving objects: median",
@@ -38,6 +39,12 @@ def _param(script: Path):
     return pytest.param(script, id=script.stem, marks=marks)
 
 
+def _env() -> dict:
+    """One thread, and this checkout's packages first (not an installed copy's)."""
+    return dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+
+
 def test_the_glob_finds_the_benchmarks():
     names = {s.name for s in SCRIPTS}
     assert set(PRINTS) <= names, set(PRINTS) - names
@@ -45,9 +52,7 @@ def test_the_glob_finds_the_benchmarks():
 
 @pytest.mark.parametrize("script", [_param(s) for s in SCRIPTS])
 def test_benchmark_smoke_mode_runs_and_prints_its_figures(script, tmp_path):
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, str(script), "--smoke"], cwd=tmp_path, env=env, capture_output=True,
+    proc = subprocess.run([sys.executable, str(script), "--smoke"], cwd=tmp_path, env=_env(), capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, f"{script.name} --smoke failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     expected = PRINTS.get(script.name, [])
@@ -55,3 +60,14 @@ def test_benchmark_smoke_mode_runs_and_prints_its_figures(script, tmp_path):
     assert not missing, f"{script.name} --smoke did not print {missing}:\n{proc.stdout[-3000:]}"
     assert proc.stdout.strip(), f"{script.name} --smoke printed nothing"
     assert not list(tmp_path.iterdir()), f"{script.name} --smoke left files in its working directory"
+
+
+@pytest.mark.slow
+def test_refinement_error_says_when_no_proposal_is_matched(tmp_path):
+    # Nothing lies within a millimetre of a ground truth: the script must say so, not crash on empty tensors.
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "refinement_error.py"), "--smoke",
+                           "--cfg-options", "model.match_distance=0.001"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=600, env=_env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "0 matched proposals on val" in proc.stdout and "nothing to measure" in proc.stdout, proc.stdout
+    assert "centre error (m)" not in proc.stdout
