@@ -21,7 +21,9 @@ PRINTS = {
     "bench_detector_learning.py": ["detector   model", "bevdepth   trained", "pgd        trained",
                                    "figures written to"],
     "bench_dort_cost.py": ["local GFLOPs", "paper: 25.2 GFLOPs"],
+    "bench_dort_motion.py": ["DORT (gt motion)", "schedules: detector 2 iterations"],
     "bench_eval.py": ["detection: devkit", "tracking: devkit", "max |diff|"],
+    "paper_tables.py": ["Table 5 analog", "Fig. 5 analog", "holds at 2 SE", "[paper_tables] wrote"],
     "bench_synth.py": ["samples/s of CPU time", "static-assumption triangulation depth error, moving objects: median",
                        "saved "],
     "probe_frustum_signal.py": ["depth at ", "ridge read-out of the BEV centre error", "Laplacian beta=1"],
@@ -29,7 +31,7 @@ PRINTS = {
                             "proposal error bin"],
 }
 # Given their smoke mode on other branches; until those are merged they may lack it here.
-OTHER_BRANCHES = {"bench_tracker.py", "bench_tracking.py", "bench_dort_motion.py"}
+OTHER_BRANCHES = {"bench_tracker.py", "bench_tracking.py"}
 
 
 def _param(script: Path):
