@@ -8,7 +8,7 @@ velocity to warp past frames (an upper bound), so its test pipeline loads annota
     python benchmarks/bench_dort_motion.py --detector-minutes 6 --dort-minutes 3
 
 ``--cfg-options KEY=VALUE ...`` changes every DORT config (e.g.
-``model.refine_head.loss_beta=0.0``), for ablations of the refinement around one detector.
+``model.refine_head.loss_refine.beta=0.0``), for ablations of the refinement around one detector.
 """
 from __future__ import annotations
 

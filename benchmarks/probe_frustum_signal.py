@@ -11,7 +11,7 @@ BEVDepth-style checkpoint, with nothing trained:
    (centre depth minus half its smaller horizontal extent): median |error| of the most likely bin
    and of the expected depth, the share within 1.5 m, and the median peak probability.
 2. **Linear read-out of the error.** The current frame's local volume of each detector proposal
-   matched to a ground truth (``DORT._match``), averaged over height and flattened, against the
+   matched to a ground truth (``DORT.assign_targets``), averaged over height and flattened, against the
    proposal's BEV centre error: a ridge regression fitted on the training split and scored on the
    val split (R^2 per axis and the mean BEV centre error before and after the read-out). An R^2 near
    zero means the volume carries no linearly readable trace of the error; RefineNet then has to
@@ -74,9 +74,9 @@ def depth_at_objects(model, batch, feats) -> list:
 
 def matched_volumes(model, batch, feats):
     """Current-frame BEV volume (M, C, Y, X) and BEV centre error (M, 2) of matched proposals."""
-    props = model._proposals(batch, feats, training=False)
-    boxes, labels, batch_idx, _ = model._select(props)
-    targets, matched = model._match(boxes, labels, batch_idx, batch)
+    props = model.get_proposals(batch, feats, training=False)
+    boxes, labels, batch_idx, _ = model.select_proposals(props)
+    targets, matched = model.assign_targets(boxes, labels, batch_idx, batch)
     fr = feats["dort_frustum"]
     volumes, _ = model.roi_extractor(boxes, batch_idx, fr["frustum"], batch, fr["depth_bins"], fr["stride"])
     return volumes[matched, 0].mean(2), targets[matched, :2] - boxes[matched, :2]
@@ -97,7 +97,8 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
                    batch_size: int = 128, lr: float = 1e-3, seed: int = 0) -> dict:
     """Fits a copy of ``net`` (RefineNet) to the BEV centre errors from the cost volumes ``[V, V, 0]``
     of BEV volumes (M, C, Y, X); ``loss`` is ``'l1'`` or ``'laplacian'`` (with ``beta``)."""
-    from dort_plugin.models.refine_heads.laplacian_loss import laplacian_loss
+    from dort_plugin.models.losses import LaplacianLoss
+    laplacian_loss = LaplacianLoss(beta=beta)
 
     def cost(x):  # (M, C, Y, X) -> (M, 2C + 1, 1, Y, X), the current frame's own cost volume
         return torch.cat([x, x, x.new_zeros(x.shape[0], 1, *x.shape[2:])], 1)[:, :, None]
@@ -112,7 +113,7 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
         if loss == "l1":
             value = (residuals[:, :2] - target).abs().sum(1).mean()
         else:
-            value = laplacian_loss(residuals[:, :2], log_sigma[:, :2], target, beta=beta)
+            value = laplacian_loss(residuals[:, :2], log_sigma[:, :2], target)
         opt.zero_grad()
         value.backward()
         opt.step()

@@ -1,7 +1,7 @@
 """How far a trained DORT moves its matched proposals towards the ground truth, per iteration.
 
-For every proposal of the frozen detector matched to a ground truth (``DORT._match``: same class,
-BEV distance under ``match_distance``) on the val split, the BEV centre error and the velocity
+For every proposal of the frozen detector matched to a ground truth (``DORT.assign_targets``: same class,
+BEV distance under the assigner's ``max_distance``) on the val split, the BEV centre error and the velocity
 error before refinement and after each of the k iterations, and, by the proposal's own centre
 error (0-0.5, 0.5-1, 1-1.5, 1.5-2 m), the mean error after refinement and the shares within the
 0.5 m and 1 m matching thresholds of the nuScenes mAP; ``--min-speed 0.5`` counts moving objects
@@ -30,13 +30,13 @@ def refinement_errors(model, batch, min_speed: float = 0.0) -> tuple:
     """Centre errors (M, k + 1) and velocity errors (M', k + 1) of the matched proposals: before
     refinement, then after each iteration (M' of them have a ground-truth velocity). With
     ``min_speed`` > 0 only proposals matched to ground truth faster than that (m/s) count."""
-    feats = model._compute_feat(batch)
-    props = model._proposals(batch, feats, training=False)
-    boxes, labels, batch_idx, _ = model._select(props)
-    targets, matched = model._match(boxes, labels, batch_idx, batch)
+    feats = model.compute_feat(batch)
+    props = model.get_proposals(batch, feats, training=False)
+    boxes, labels, batch_idx, _ = model.select_proposals(props)
+    targets, matched = model.assign_targets(boxes, labels, batch_idx, batch)
     if min_speed > 0:
         matched = matched & (torch.nan_to_num(targets[:, 7:9].norm(dim=1), nan=0.0) > min_speed)
-    final, iterations = model._refine(boxes, batch_idx, feats, batch)
+    final, iterations = model.refine(boxes, batch_idx, feats, batch)
     steps = [it["boxes"] for it in iterations] + [final]
     has_vel = matched & torch.isfinite(targets[:, 7:9]).all(1)
     centre = torch.stack([(s[matched, :2] - targets[matched, :2]).norm(dim=1) for s in steps], 1)

@@ -6,7 +6,7 @@
 # refinement learn"):
 # - RefineNet with two 32-channel blocks and a wider MLP: 3x faster than the paper's six blocks
 #   at a quarter width, and as good when fitted alone to the detector's proposals;
-# - the beta-NLL Laplacian (loss_beta=1): with the plain Eq. 8 the net marks the detector's hard
+# - the beta-NLL Laplacian (LaplacianLoss(beta=1)): with the plain Eq. 8 the net marks the detector's hard
 #   proposals uncertain and then barely learns their residuals;
 # - attribute weights: yaw left out (a weak detector's heading flips by pi are not residuals) and
 #   velocity at 0.2 (CenterPoint's code weight): at full weight these large residuals drowned the
@@ -28,15 +28,16 @@ model = dict(
     proposal_detector={{_base_.model}},
     roi_extractor={{_base_.roi_extractor}},
     refine_head=dict(type='RecurrentRefineHead', block_channels=(32, 32), mlp_channels=(128, 64, 32),
-                     fusion='softmax_neg_sigma', loss_beta=1.0,
-                     loss_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2),
+                     fusion='softmax_neg_sigma',
+                     loss_refine=dict(type='LaplacianLoss', beta=1.0,
+                                      attribute_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
                      attribute_groups=((0, 1), (2, 3, 4, 5, 6, 7, 8))),
     num_iters=3,
     freeze_proposal_detector=True,
     proposal_source='detector',
     noisy_gt={{_base_.noisy_gt}},
     max_proposals=50,
-    match_distance=2.0,
+    assigner=dict(type='NearestCenterAssigner', max_distance=2.0),
     proposal_checkpoint=None)
 
 custom_hooks = [dict(type='EMAHook', momentum=0.02)]

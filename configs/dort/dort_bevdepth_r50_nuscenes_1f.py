@@ -18,5 +18,5 @@ model = dict(
     proposal_source='both',
     noisy_gt={{_base_.noisy_gt}},
     max_proposals=100,
-    match_distance=2.0,
+    assigner=dict(type='NearestCenterAssigner', max_distance=2.0),
     proposal_checkpoint=None)

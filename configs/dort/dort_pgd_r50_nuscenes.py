@@ -22,7 +22,7 @@ model = dict(
     proposal_source='both',
     noisy_gt={{_base_.noisy_gt}},
     max_proposals=100,
-    match_distance=2.0,
+    assigner=dict(type='NearestCenterAssigner', max_distance=2.0),
     depth_loss_weight=3.0,
     proposal_checkpoint=None)
 # The dataset dicts of the base were built with its num_frames: set it there too.

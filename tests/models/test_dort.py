@@ -11,7 +11,8 @@ from tiny_bevdepth import C, tiny_batch, tiny_cfg  # pytest puts this folder on 
 
 def dort_cfg(freeze=True, motion="pred", source="detector", **kw):
     cfg = dict(type="DORT", proposal_detector=tiny_cfg(2), num_iters=3, freeze_proposal_detector=freeze,
-               proposal_source=source, max_proposals=8, match_distance=3.0,
+               proposal_source=source, max_proposals=8,
+               assigner=dict(type="NearestCenterAssigner", max_distance=3.0),
                roi_extractor=dict(type="LocalVolumeRoIExtractor", xy_range=(-2.0, 2.0), z_range=(-1.0, 1.0),
                                   cell_size=1.0, motion=motion),
                refine_head=dict(type="RecurrentRefineHead", block_channels=(16, 16, 8), mlp_channels=(16, 16, 8)))
@@ -58,9 +59,9 @@ def test_training_refines_only_the_matched_proposals():
     model = MODELS.build(dort_cfg(source="both")).train()  # noisy GT matches, the untrained detector not all
     batch = tiny_batch(2)
     feats = model.extract_feat(batch)
-    props = model._proposals(batch, feats, training=True)
-    boxes, labels, batch_idx, _ = model._select(props)
-    _, matched = model._match(boxes, labels, batch_idx, batch)
+    props = model.get_proposals(batch, feats, training=True)
+    boxes, labels, batch_idx, _ = model.select_proposals(props)
+    _, matched = model.assign_targets(boxes, labels, batch_idx, batch)
     assert 0 < int(matched.sum()) < len(boxes)  # the test needs both kinds
     seen = []
     original = model.refine_head.forward
@@ -105,7 +106,8 @@ def test_detector_without_frustum_needs_a_view_transformer():
 
 
 def test_refinement_happens_in_the_bda_frame_and_predictions_undo_it():
-    """With a BEV augmentation the frustum and GT live in the bda frame; outputs do not."""
+    """With a BEV augmentation the frustum and GT live in the bda frame; DORT refines the
+    detector's raw (bda-frame) boxes and its predictions undo bda once."""
     torch.manual_seed(0)
     model = MODELS.build(dort_cfg(source="noisy_gt")).eval()
     batch = tiny_batch(2)
@@ -113,18 +115,19 @@ def test_refinement_happens_in_the_bda_frame_and_predictions_undo_it():
     batch["bda"] = bda[None]
     feats = model.extract_feat(batch)
     seen = {}
-    model.proposal_detector.predict = lambda b, f: [dict(boxes=torch.tensor([[1.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.0, 1.0, 0.0]]),
-                                                         scores=torch.ones(1), labels=torch.zeros(1, dtype=torch.long))]
-    original = model._refine
+    model.proposal_detector.predict_raw = lambda b, f: [dict(
+        boxes=torch.tensor([[-2.0, 1.0, 0.5, 4.0, 2.0, 1.5, 0.0, 1.0, 0.0]]), scores=torch.ones(1),
+        labels=torch.zeros(1, dtype=torch.long))]
+    original = model.refine
 
     def spy(boxes, *args, **kw):
         seen["boxes"] = boxes.clone()
         return original(boxes, *args, **kw)
-    model._refine = spy
+    model.refine = spy
     out = model.predict(batch, feats)
-    # The proposal (1, 2) rotated by +90 degrees is refined at (-2, 1) ...
+    # The raw proposal at (-2, 1) (the bda frame) is refined there ...
     assert torch.allclose(seen["boxes"][0, :2], torch.tensor([-2.0, 1.0]), atol=1e-5)
-    # ... and comes back near (1, 2): the head starts at zero residuals.
+    # ... and comes back near (1, 2), rotated by -90 degrees: the head starts at zero residuals.
     assert torch.allclose(out[0]["boxes"][0, :2], torch.tensor([1.0, 2.0]), atol=1e-4)
 
 
@@ -193,7 +196,7 @@ def test_no_proposals_train_and_predict():
     torch.manual_seed(0)
     model = MODELS.build(dort_cfg()).train()
     empty = lambda b, f: [dict(boxes=torch.zeros(0, 9), scores=torch.zeros(0), labels=torch.zeros(0, dtype=torch.long))]  # noqa: E731
-    model.proposal_detector.predict = empty
+    model.proposal_detector.predict_raw = empty
     batch = tiny_batch(2)
     losses = model.loss(batch)
     assert losses["loss_refine"].item() == 0.0 and losses["num_matched"].item() == 0

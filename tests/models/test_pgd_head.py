@@ -5,6 +5,7 @@ import pytest
 import torch
 
 import dort_plugin.models  # noqa: F401  (registers the head, coder and losses)
+from dort_plugin.models.base_detector import undo_bda
 from dort_plugin.models.dense_heads.pgd_head import nms_bev
 from dort_plugin.registry import MODELS, TASK_UTILS
 from dort_plugin.structures.boxes import transform_boxes
@@ -231,7 +232,8 @@ def _oracle_outputs(head, boxes, labels, cam_k, cam2ref):
 @pytest.mark.parametrize("with_bda,flip", [(False, False), (True, False), (False, True)])
 def test_oracle_outputs_predict_ground_truth_once(with_bda, flip):
     """Decoding perfect outputs gives each GT box exactly once (NMS merges locations and cameras),
-    in the reference frame with the BEV augmentation undone, for flipped images too."""
+    in the frame of ``cam2ref`` (bda applied; ``undo_bda``, what ``BaseDetector.predict`` calls,
+    brings them back to the reference frame), for flipped images too."""
     head = make_head()
     cam_k, cam2ref = rig()
     if flip:
@@ -245,7 +247,10 @@ def test_oracle_outputs_predict_ground_truth_once(with_bda, flip):
         bda[1] *= -1  # with a flip
     aug_boxes = transform_boxes(boxes, bda)
     outs = _oracle_outputs(head, aug_boxes, labels, cam_k, bda @ cam2ref)
-    (res,) = head.predict_by_outputs(outs, cam_k[None], (bda @ cam2ref)[None], bda[None])
+    (raw,) = head.predict_by_outputs(outs, cam_k[None], (bda @ cam2ref)[None])
+    raw_order = torch.cdist(raw["boxes"][:, :2], aug_boxes[:, :2]).argmin(dim=1)
+    assert torch.allclose(raw["boxes"][:, :3], aug_boxes[raw_order, :3], atol=1e-3)
+    (res,) = undo_bda([raw], bda[None])
     assert res["boxes"].shape == (5, 9)
     order = torch.cdist(res["boxes"][:, :2], boxes[:, :2]).argmin(dim=1)
     assert sorted(order.tolist()) == [0, 1, 2, 3, 4]
@@ -333,5 +338,5 @@ def test_mixed_precision_keeps_targets_in_float32():
 def test_no_box_above_the_score_threshold_gives_empty_predictions():
     head = make_head(test_cfg=dict(nms_pre=10, score_thr=1.1, nms_thr=0.1, max_num=5))
     cam_k, cam2ref = rig()
-    (res,) = head.predict(_feats(), cam_k[None], cam2ref[None], torch.eye(4)[None])
+    (res,) = head.predict(_feats(), cam_k[None], cam2ref[None])
     assert res["boxes"].shape == (0, 9) and res["scores"].shape == (0,) and res["labels"].shape == (0,)

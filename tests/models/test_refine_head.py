@@ -1,11 +1,17 @@
-"""RecurrentRefineHead, fusion, Laplacian loss and the residual coder against hand-computed values."""
+"""RecurrentRefineHead, fusion, the Laplacian loss and the residual coder against hand-computed values."""
 import math
 
 import pytest
 import torch
 
-from dort_plugin.models.refine_heads import (BoxResidualCoder, RecurrentRefineHead, fuse_estimates,
-                                             fusion_weights, laplacian_loss)
+from dort_plugin.models.coders import BoxResidualCoder
+from dort_plugin.models.refine_heads import RecurrentRefineHead, fuse_estimates, fusion_weights
+from dort_plugin.registry import MODELS
+
+
+def laplacian_loss(pred, log_sigma, target, mask=None, beta=0.0):
+    """The registered loss, built from its config as the head builds it."""
+    return MODELS.build(dict(type="LaplacianLoss", beta=beta))(pred, log_sigma, target, mask)
 
 
 def test_coder_round_trip():
@@ -43,6 +49,18 @@ def test_laplacian_loss_value():
     log_sigma = torch.tensor([[math.log(2.0), 0.0]])
     # sqrt(2) / 2 * 0.5 + log 2 for the first attribute; the NaN target is ignored.
     assert laplacian_loss(pred, log_sigma, target).item() == pytest.approx(math.sqrt(2) / 4 + math.log(2))
+
+
+def test_laplacian_loss_attribute_weights_mask_and_loss_weight():
+    pred = torch.tensor([[1.0, 0.0], [3.0, 1.0]])
+    target = torch.zeros(2, 2)
+    log_sigma = torch.zeros(2, 2)
+    mask = torch.tensor([[True, True], [False, True]])
+    # Attribute 0: only row 0 counts, sqrt(2) * 1; attribute 1: mean of 0 and sqrt(2) * 1.
+    loss = MODELS.build(dict(type="LaplacianLoss", attribute_weights=(2.0, 1.0), loss_weight=0.5))
+    expected = 0.5 * (2.0 * math.sqrt(2) + 1.0 * math.sqrt(2) / 2)
+    assert loss(pred, log_sigma, target, mask).item() == pytest.approx(expected)
+    assert loss(pred, log_sigma, target, torch.zeros(2, 2, dtype=torch.bool)).item() == 0.0
 
 
 def test_beta_nll_gives_the_residual_l1_gradients_and_keeps_the_optimal_sigma():

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
-from dort_plugin.structures.boxes import box_corners, transform_boxes
+from dort_plugin.structures.boxes import box_corners
 from dort_plugin.structures.camera import project_points
 from dort_plugin.structures.iou import bev_iou
 
@@ -313,22 +313,20 @@ class PGDHead(nn.Module):
         losses["num_pos"] = flat["cls"].new_tensor(num_pos)
         return losses
 
-    def predict(self, feats: list, cam_k: torch.Tensor, cam2ref: torch.Tensor,
-                bda: torch.Tensor | None = None) -> list:
+    def predict(self, feats: list, cam_k: torch.Tensor, cam2ref: torch.Tensor) -> list:
         """Boxes of every sample, all cameras merged by NMS.
 
         Args:
             feats, cam_k, cam2ref: see the class docstring.
-            bda: ``(B, 4, 4)`` BEV augmentation already in ``cam2ref``; undone on the output.
 
         Returns:
-            list over B of dicts with ``boxes (K, 9)`` (reference frame), ``scores (K,)``,
-            ``labels (K,)`` int64, sorted by descending score.
+            list over B of dicts with ``boxes (K, 9)`` in the frame ``cam2ref`` maps to (the
+            feature frame, ``bda`` applied; the detector's ``predict`` undoes it),
+            ``scores (K,)``, ``labels (K,)`` int64, sorted by descending score.
         """
-        return self.predict_by_outputs(self(feats), cam_k, cam2ref, bda)
+        return self.predict_by_outputs(self(feats), cam_k, cam2ref)
 
-    def predict_by_outputs(self, outputs: dict, cam_k: torch.Tensor, cam2ref: torch.Tensor,
-                           bda: torch.Tensor | None = None) -> list:
+    def predict_by_outputs(self, outputs: dict, cam_k: torch.Tensor, cam2ref: torch.Tensor) -> list:
         """``predict`` on the raw outputs of ``forward`` (dict of per-level lists)."""
         cfg = self.test_cfg
         preds = {k: _flatten_levels(v) for k, v in outputs.items()}                # (BN, P, K)
@@ -360,7 +358,5 @@ class PGDHead(nn.Module):
             bx, sc, lb = boxes[b][keep], scores[b][keep], labels[b][keep]
             order = nms_bev(bx, sc, lb, cfg.get("nms_thr", 0.2))[: int(cfg.get("max_num", 300))]
             bx, sc, lb = bx[order], sc[order], lb[order]
-            if bda is not None:
-                bx = transform_boxes(bx, torch.linalg.inv(bda[b].to(bx)))
             results.append(dict(boxes=bx, scores=sc, labels=lb))
         return results

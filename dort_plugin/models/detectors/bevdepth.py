@@ -12,7 +12,6 @@ from torch import nn
 
 from dort_plugin.models.base_detector import BaseDetector
 from dort_plugin.registry import MODELS
-from dort_plugin.structures.boxes import transform_boxes
 
 REQUIRED_KEYS = ("img", "intrinsics", "ida", "cam2ref", "ref2cur", "bda")
 
@@ -129,10 +128,8 @@ class BEVDepth(BaseDetector):
             depth[valid], batch["depth_gt"][:, :self.num_frames][valid])
         return losses
 
-    def predict(self, batch: dict, feats: dict | None = None) -> list:
-        """Boxes per sample in its reference frame (``bda`` undone): ``boxes (K, 9)``, ``scores``, ``labels``."""
+    def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
+        """Boxes per sample in the feature frame (``bda`` applied): ``boxes (K, 9)``, ``scores``,
+        ``labels``; :meth:`BaseDetector.predict` undoes ``bda``."""
         feats = feats if feats is not None else self.extract_feat(batch)
-        results = self.head.predict(self.head(feats["bev_feats"]))
-        for r, bda in zip(results, batch["bda"]):
-            r["boxes"] = transform_boxes(r["boxes"], torch.linalg.inv(bda.to(r["boxes"])))
-        return results
+        return self.head.predict(self.head(feats["bev_feats"]))

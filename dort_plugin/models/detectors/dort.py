@@ -2,19 +2,26 @@
 
 Pipeline per batch:
 
-1. The proposal detector runs (``extract_feat`` then ``predict``); its image features and, when
+1. The proposal detector runs (``extract_feat`` then ``predict_raw``: boxes in the feature frame,
+   ``bda`` applied, where the frustum, ``cam2ref`` and the ground truth are); its image features and, when
    it is LSS-based (BEVDepth-style), its 2.5D frustum are reused. A detector without a frustum
    (PGD-style) gets DORT's own ``view_transformer`` lifted from its image features.
 2. The top-scoring proposals (at most ``max_proposals`` per sample) are refined ``num_iters``
    times by the ``refine_head`` on local volumes from the ``roi_extractor``; the rest pass through.
 3. Training: proposals come from the detector, from noisy ground truth (``noisy_gt``, a
-   ``NoisyGTProposals`` config, as augmentation), or both; each proposal is matched to the nearest
-   ground truth of its class within ``match_distance`` metres (BEV); the matched ones are
-   refined and the Laplacian sequence loss trains the head. With ``freeze_proposal_detector``
+   ``NoisyGTProposals`` config, as augmentation), or both; the ``assigner`` (``TASK_UTILS``,
+   default ``NearestCenterAssigner``: the nearest ground truth of the proposal's class within 2 m in
+   BEV) gives each proposal its target; the matched ones are refined and the head's
+   ``loss_refine`` (the Laplacian loss, summed over iterations) trains it. With ``freeze_proposal_detector``
    (the paper's schedule: detector first) the detector is in eval mode without gradients;
    otherwise its own losses join.
 
-The score of a refined box is its proposal's score.
+The score of a refined box is its proposal's score. ``bda`` is undone once, by
+:meth:`BaseDetector.predict` on the output of :meth:`DORT.predict_raw`.
+
+The steps are public for analyses and benchmarks: :meth:`DORT.compute_feat`,
+:meth:`DORT.get_proposals`, :meth:`DORT.select_proposals`, :meth:`DORT.assign_targets` and
+:meth:`DORT.refine`.
 """
 from __future__ import annotations
 
@@ -24,8 +31,7 @@ import torch
 
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.models.base_detector import BaseDetector
-from dort_plugin.registry import MODELS
-from dort_plugin.structures.boxes import transform_boxes
+from dort_plugin.registry import MODELS, TASK_UTILS
 from .detector_cache import DetectorOutputCache, checkpoint_fingerprint
 
 PROPOSAL_SOURCES = ("detector", "noisy_gt", "both")
@@ -48,7 +54,9 @@ class DORT(BaseDetector):
         proposal_source: training proposals, ``'detector' | 'noisy_gt' | 'both'``.
         noisy_gt: ``NoisyGTProposals`` config used when the source includes noisy GT.
         max_proposals: proposals refined per sample (highest scores first).
-        match_distance: BEV distance (m) within which a proposal is matched to a GT of its class.
+        assigner: ``TASK_UTILS`` config of the proposal-to-target assignment (an object with
+            ``assign(boxes, labels, batch_idx, gt_boxes, gt_labels) -> (targets, matched)``);
+            default ``NearestCenterAssigner(max_distance=2.0)``.
         depth_loss_weight: weight of DORT's own view transformer's depth loss.
         proposal_checkpoint: checkpoint of a trained proposal detector (its ``state_dict`` keys
             as saved by ``dort train`` of the detector's own config), loaded at construction.
@@ -63,7 +71,8 @@ class DORT(BaseDetector):
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
                  view_transformer: dict | None = None, num_iters: int = 3, share_backbone: bool = True,
                  freeze_proposal_detector: bool = True, proposal_source: str = "detector",
-                 noisy_gt: dict | None = None, max_proposals: int = 100, match_distance: float = 2.0,
+                 noisy_gt: dict | None = None, max_proposals: int = 100,
+                 assigner: dict = dict(type="NearestCenterAssigner", max_distance=2.0),
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
                  cache_detector_outputs: bool = False, cache_dir: str | None = None):
         super().__init__()
@@ -89,7 +98,7 @@ class DORT(BaseDetector):
         self.freeze_proposal_detector = freeze_proposal_detector
         self.proposal_source = proposal_source
         self.max_proposals = max_proposals
-        self.match_distance = match_distance
+        self.assigner = TASK_UTILS.build(assigner)
         self.depth_loss_weight = depth_loss_weight
         if proposal_checkpoint:
             state = load_checkpoint(proposal_checkpoint)
@@ -125,9 +134,11 @@ class DORT(BaseDetector):
         """The detector's features plus the frustum DORT samples (``feats['dort_frustum']``)."""
         if self._cache is not None and self.training:
             return self._cached_feat(batch)
-        return self._compute_feat(batch)
+        return self.compute_feat(batch)
 
-    def _compute_feat(self, batch: dict) -> dict:
+    def compute_feat(self, batch: dict) -> dict:
+        """The detector's features and ``dort_frustum`` (the frustum DORT samples, with its
+        ``depth_bins``, ``stride`` and ``own``: whether DORT lifted it itself), never cached."""
         with self._detector_context():
             feats = self.proposal_detector.extract_feat(batch)
         if self.view_transformer is not None:
@@ -148,8 +159,8 @@ class DORT(BaseDetector):
         """Frustum and proposals of a frozen detector, from the per-sample cache when present."""
         tokens = [m["sample_token"] for m in batch["metas"]]
         if not all(t in self._cache for t in tokens):
-            feats = self._compute_feat(batch)
-            props = self._raw_proposals(batch, feats, training=False)
+            feats = self.compute_feat(batch)
+            props = self.get_proposals(batch, feats, training=False)
             fr = feats["dort_frustum"]
             for b, t in enumerate(tokens):
                 self._cache.put(t, dict(depth=fr["frustum"]["depth"][b].cpu(), context=fr["frustum"]["context"][b].cpu(),
@@ -163,32 +174,39 @@ class DORT(BaseDetector):
                     cached_proposals=[{k: v.to(device) for k, v in e["proposals"].items()} for e in entries])
 
     # ------------------------------------------------------------------ proposals
-    def _proposals(self, batch: dict, feats: dict, training: bool) -> list:
-        """Proposals per sample in the ``bda`` frame of the frustum, GT and ``cam2ref``
-        (detectors return boxes with ``bda`` undone; refinement happens where the features are)."""
-        props = self._raw_proposals(batch, feats, training)
-        for p, bda in zip(props, batch["bda"]):
-            p["boxes"] = transform_boxes(p["boxes"], bda.to(p["boxes"]))
-        return props
+    def get_proposals(self, batch: dict, feats: dict, training: bool) -> list:
+        """Proposals per sample in the feature frame (``bda`` applied: the frame of the frustum,
+        ``gt_boxes`` and ``cam2ref``, where refinement happens).
 
-    def _raw_proposals(self, batch: dict, feats: dict, training: bool) -> list:
+        Args:
+            batch: the collated batch; feats: from :meth:`extract_feat` (cached proposals are used
+                when it holds them).
+            training: add the noisy ground truth of ``proposal_source`` ``'noisy_gt' | 'both'``.
+
+        Returns:
+            list over B of dicts with ``boxes (K, 9)``, ``scores (K,)``, ``labels (K,)``.
+        """
         props = []
         if "cached_proposals" in feats and self.proposal_source in ("detector", "both"):
             props = [dict(p) for p in feats["cached_proposals"]]
         elif not training or self.proposal_source in ("detector", "both"):
             with torch.no_grad():
-                props = [dict(p) for p in self.proposal_detector.predict(batch, feats)]
+                props = [dict(p) for p in self.proposal_detector.predict_raw(batch, feats)]
         if training and self.proposal_source in ("noisy_gt", "both"):
             with torch.no_grad():
-                noisy = self.noisy_gt.predict(batch)
+                noisy = self.noisy_gt.predict_raw(batch)
             props = noisy if not props else [
                 {k: torch.cat([a[k], b[k].to(a[k])]) for k in ("boxes", "scores", "labels")}
                 for a, b in zip(props, noisy)]
         return props
 
-    def _select(self, proposals: list):
-        """Top ``max_proposals`` of each sample: flat (R, 9) boxes, (R,) labels, batch index, and
-        the split (each sample's chosen indices)."""
+    def select_proposals(self, proposals: list) -> tuple:
+        """Top ``max_proposals`` of each sample.
+
+        Returns:
+            flat ``boxes (R, 9)`` float32, ``labels (R,)``, ``batch_idx (R,)`` (the sample of each),
+            and ``chosen``: list over B of each sample's chosen indices into its proposals.
+        """
         boxes, labels, batch_idx, chosen = [], [], [], []
         for b, p in enumerate(proposals):
             order = p["scores"].argsort(descending=True)[: self.max_proposals]
@@ -198,24 +216,26 @@ class DORT(BaseDetector):
             batch_idx.append(torch.full((len(order),), b, dtype=torch.long, device=p["boxes"].device))
         return torch.cat(boxes), torch.cat(labels), torch.cat(batch_idx), chosen
 
-    def _match(self, boxes, labels, batch_idx, batch):
-        """Nearest same-class GT within ``match_distance`` in BEV: targets (R, 9), matched (R,)."""
-        targets = boxes.new_zeros(boxes.shape)
-        matched = torch.zeros(len(boxes), dtype=torch.bool, device=boxes.device)
-        for b, (gt, gt_labels) in enumerate(zip(batch["gt_boxes"], batch["gt_labels"])):
-            rows = (batch_idx == b).nonzero(as_tuple=True)[0]
-            if len(rows) == 0 or len(gt) == 0:
-                continue
-            dist = torch.cdist(boxes[rows, :2], gt[:, :2].to(boxes))
-            dist = dist.masked_fill(labels[rows, None] != gt_labels[None].to(labels), float("inf"))
-            best, idx = dist.min(dim=1)
-            ok = best < self.match_distance
-            targets[rows[ok]] = gt[idx[ok]].to(boxes)
-            matched[rows[ok]] = True
-        return targets, matched
+    def assign_targets(self, boxes: torch.Tensor, labels: torch.Tensor, batch_idx: torch.Tensor,
+                       batch: dict) -> tuple:
+        """Ground-truth targets of flat proposals (from :meth:`select_proposals`) by the
+        ``assigner``: ``targets (R, 9)`` and ``matched (R,)`` bool."""
+        return self.assigner.assign(boxes, labels, batch_idx, batch["gt_boxes"], batch["gt_labels"])
 
     # ------------------------------------------------------------------ refinement
-    def _refine(self, boxes, batch_idx, feats, batch, gt_velocity=None):
+    def refine(self, boxes: torch.Tensor, batch_idx: torch.Tensor, feats: dict, batch: dict,
+               gt_velocity: torch.Tensor | None = None) -> tuple:
+        """``num_iters`` refinements of flat boxes (R, 9) in the feature frame.
+
+        Args:
+            boxes, batch_idx: from :meth:`select_proposals`.
+            feats: with ``dort_frustum`` (:meth:`extract_feat`).
+            gt_velocity: (R, 2) for the RoI extractor's ``motion='gt'``.
+
+        Returns:
+            the final boxes (R, 9) and the head's per-iteration dicts
+            (:meth:`RecurrentRefineHead.forward`).
+        """
         fr = feats["dort_frustum"]
         extract = lambda b: self.roi_extractor(b, batch_idx, fr["frustum"], batch, fr["depth_bins"],  # noqa: E731
                                                fr["stride"], gt_velocity=gt_velocity)[0]
@@ -225,9 +245,9 @@ class DORT(BaseDetector):
 
     def loss(self, batch: dict, feats: dict | None = None) -> dict:
         feats = feats or self.extract_feat(batch)
-        proposals = self._proposals(batch, feats, training=True)
-        boxes, labels, batch_idx, _ = self._select(proposals)
-        targets, matched = self._match(boxes, labels, batch_idx, batch)
+        proposals = self.get_proposals(batch, feats, training=True)
+        boxes, labels, batch_idx, _ = self.select_proposals(proposals)
+        targets, matched = self.assign_targets(boxes, labels, batch_idx, batch)
         num_matched = matched.float().sum()
         if bool(matched.any()):
             # Only matched proposals have targets: refining the others would cost as much and
@@ -235,7 +255,7 @@ class DORT(BaseDetector):
             boxes, batch_idx, targets = boxes[matched], batch_idx[matched], targets[matched]
             matched = matched[matched]
         gt_velocity = targets[:, 7:9] if self.roi_extractor.motion == "gt" else None
-        _, iterations = self._refine(boxes, batch_idx, feats, batch, gt_velocity)
+        _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
         losses = self.refine_head.loss(iterations, targets, matched)
         losses["num_matched"] = num_matched
         fr = feats["dort_frustum"]
@@ -247,19 +267,20 @@ class DORT(BaseDetector):
             losses.update({f"det.{k}": v for k, v in self.proposal_detector.loss(batch, feats).items()})
         return losses
 
-    def predict(self, batch: dict, feats: dict | None = None) -> list:
+    def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
+        """Refined boxes per sample in the feature frame (``bda`` applied), the proposals'
+        ``scores`` and ``labels``; the proposals beyond ``max_proposals`` pass through."""
         feats = feats or self.extract_feat(batch)
-        proposals = self._proposals(batch, feats, training=False)
-        boxes, labels, batch_idx, chosen = self._select(proposals)
+        proposals = self.get_proposals(batch, feats, training=False)
+        boxes, labels, batch_idx, chosen = self.select_proposals(proposals)
         gt_velocity = None
         if self.roi_extractor.motion == "gt":
-            targets, matched = self._match(boxes, labels, batch_idx, batch)
+            targets, matched = self.assign_targets(boxes, labels, batch_idx, batch)
             gt_velocity = torch.where(matched[:, None], targets[:, 7:9], boxes[:, 7:9])
-        refined, _ = self._refine(boxes, batch_idx, feats, batch, gt_velocity)
+        refined, _ = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
         out = []
         for b, (p, order) in enumerate(zip(proposals, chosen)):
             result = {k: v.clone() for k, v in p.items() if k in ("boxes", "scores", "labels")}
             result["boxes"][order] = refined[batch_idx == b].to(result["boxes"])
-            result["boxes"] = transform_boxes(result["boxes"], torch.linalg.inv(batch["bda"][b].to(result["boxes"])))
             out.append(result)
         return out

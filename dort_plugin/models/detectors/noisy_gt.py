@@ -41,7 +41,7 @@ from torch import nn
 
 from dort_plugin.models.base_detector import BaseDetector
 from dort_plugin.registry import MODELS
-from dort_plugin.structures.boxes import limit_yaw, transform_boxes
+from dort_plugin.structures.boxes import limit_yaw
 
 from .pgd import image_features, require
 
@@ -121,8 +121,9 @@ class NoisyGTProposals(BaseDetector):
         """Nothing to learn: ``loss_dummy`` is zero (with a gradient path to the dummy)."""
         return dict(loss_dummy=self.dummy * 0.0)
 
-    def predict(self, batch: dict, feats: dict | None = None) -> list:
-        """Noisy proposals of every sample, in its reference frame (``bda`` undone).
+    def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
+        """Noisy proposals of every sample, in the feature frame of ``gt_boxes`` (``bda``
+        applied; :meth:`BaseDetector.predict` undoes it).
 
         Returns:
             list over B of dicts: ``boxes (K, 9)``, ``scores (K,)``, ``labels (K,)`` sorted by
@@ -134,7 +135,6 @@ class NoisyGTProposals(BaseDetector):
         metas = require(batch, "metas", "NoisyGTProposals")
         needs_rays = self.depth_std > 0 or self.depth_rel_std > 0
         cam2ref = require(batch, "cam2ref", "NoisyGTProposals") if needs_rays else None
-        bda = batch.get("bda")
         results = []
         for b, (boxes, labels) in enumerate(zip(gt_boxes, gt_labels)):
             token = metas[b].get("sample_token")
@@ -142,8 +142,6 @@ class NoisyGTProposals(BaseDetector):
                 raise KeyError(f"NoisyGTProposals: metas[{b}] has no 'sample_token' (needed to seed the noise)")
             centres = cam2ref[b, 0, :, :3, 3] if needs_rays else None
             out = self._perturb(boxes, labels, centres, sample_generator(self.seed, token, self.epoch))
-            if bda is not None:
-                out["boxes"] = transform_boxes(out["boxes"], torch.linalg.inv(bda[b].to(out["boxes"])))
             order = out["scores"].argsort(descending=True)
             results.append({k: v[order] for k, v in out.items()})
         return results

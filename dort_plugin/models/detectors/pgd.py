@@ -99,9 +99,10 @@ class PGD(BaseDetector):
         return self.bbox_head.loss(levels, cam_k, cam2ref, img_shape, require(batch, "gt_boxes", "PGD"),
                                    require(batch, "gt_labels", "PGD"))
 
-    def predict(self, batch: dict, feats: dict | None = None) -> list:
-        """One dict per sample: ``boxes (K, 9)`` in the reference frame (``bda`` undone),
-        ``scores (K,)``, ``labels (K,)``."""
+    def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
+        """One dict per sample: ``boxes (K, 9)`` in the feature frame (``bda`` applied, the frame
+        of ``cam2ref``), ``scores (K,)``, ``labels (K,)``; :meth:`BaseDetector.predict` undoes
+        ``bda``."""
         feats = self.extract_feat(batch) if feats is None else feats
         levels, cam_k, cam2ref = self._current_frame(batch, feats)
-        return self.bbox_head.predict(levels, cam_k, cam2ref, bda=batch.get("bda"))
+        return self.bbox_head.predict(levels, cam_k, cam2ref)

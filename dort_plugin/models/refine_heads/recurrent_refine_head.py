@@ -16,7 +16,6 @@ from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
 from .fusion import FUSIONS, fuse_estimates
-from .laplacian_loss import sequence_laplacian_loss
 from .refine_net import DecoupledRefineNet, RefineNet
 
 COSTS = ("concat", "concat_corr")
@@ -31,10 +30,10 @@ class RecurrentRefineHead(nn.Module):
         block_channels: RefineNet residual-block channels (paper: 256, 256, 256, 64, 64, 64).
         mlp_channels: hidden widths of RefineNet's 4-layer MLP.
         fusion: ``'softmax_neg_sigma' | 'inverse_variance' | 'paper'`` (see ``fusion.py``).
-        loss_weights: optional (9,) weights of the attributes in the Laplacian loss.
-        loss_beta: β of the β-NLL weighting of the Laplacian loss (``laplacian_loss.py``);
-            0 (default) is the paper's Eq. 8, 1 gives the residuals L1's gradients.
-        coder: the residual coder config.
+        loss_refine: config of the loss on the per-frame residuals and their log σ (``MODELS``),
+            summed over the iterations: ``LaplacianLoss`` (paper Eq. 8; its ``beta=1`` gives the
+            residuals L1's gradients, ``attribute_weights`` weighs the 9 attributes).
+        coder: the residual coder config (``TASK_UTILS``, ``models/coders/``).
         pooling: RefineNet's spatial pooling, ``'flatten' | 'mean'`` (see ``refine_net.py``).
         spatial_size: (Y, X) cells of the local volume (DORT fills it in from its RoI extractor).
         cost: ``'concat'`` (the paper: the two volumes side by side) or ``'concat_corr'``, which
@@ -49,9 +48,10 @@ class RecurrentRefineHead(nn.Module):
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
-                 mlp_channels=(256, 128, 64), fusion: str = "softmax_neg_sigma", loss_weights=None,
-                 coder=dict(type="BoxResidualCoder"), pooling: str = "flatten", spatial_size=None,
-                 cost: str = "concat", loss_beta: float = 0.0, attribute_groups=None):
+                 mlp_channels=(256, 128, 64), fusion: str = "softmax_neg_sigma",
+                 loss_refine=dict(type="LaplacianLoss"), coder=dict(type="BoxResidualCoder"),
+                 pooling: str = "flatten", spatial_size=None, cost: str = "concat",
+                 attribute_groups=None):
         super().__init__()
         if cost not in COSTS:
             raise ValueError(f"RecurrentRefineHead: cost must be one of {COSTS}, got {cost!r}")
@@ -65,8 +65,7 @@ class RecurrentRefineHead(nn.Module):
         self.net = (RefineNet(cost_channels, **net_args) if attribute_groups is None
                     else DecoupledRefineNet(cost_channels, attribute_groups, **net_args))
         self.fusion = fusion
-        self.loss_weights = loss_weights
-        self.loss_beta = float(loss_beta)
+        self.loss_refine = MODELS.build(loss_refine)
 
     def cost_volumes(self, volumes: torch.Tensor, time_offsets: torch.Tensor) -> torch.Tensor:
         """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1 [+ 1], Z, Y, X) cost volumes."""
@@ -115,7 +114,9 @@ class RecurrentRefineHead(nn.Module):
         return boxes, iterations
 
     def loss(self, iterations, targets: torch.Tensor, matched: torch.Tensor) -> dict:
-        """Laplacian loss over iterations for proposals matched to ground truth.
+        """``loss_refine`` summed over iterations (equal weights, paper Sec. 4.3.2) for the
+        proposals matched to ground truth; the targets are re-encoded against the boxes each
+        iteration started from.
 
         Args:
             iterations: from :meth:`forward`.
@@ -127,9 +128,10 @@ class RecurrentRefineHead(nn.Module):
             # Zero, but still connected to the head's outputs when there are any.
             zero = sum((it["residuals"].sum() * 0 for it in iterations), targets.new_zeros(()))
             return {"loss_refine": zero}
-        selected = [dict(it, boxes=it["boxes"][matched], residuals=it["residuals"][matched],
-                         log_sigma=it["log_sigma"][matched], mask=it["mask"][matched]) for it in iterations]
         target = targets[matched]
-        loss = sequence_laplacian_loss(selected, lambda b: self.coder.encode(b, target), self.loss_weights,
-                                       self.loss_beta)
+        loss = 0.0
+        for it in iterations:
+            residuals = it["residuals"][matched]
+            encoded = self.coder.encode(it["boxes"][matched], target)[:, None].expand_as(residuals)
+            loss = loss + self.loss_refine(residuals, it["log_sigma"][matched], encoded, it["mask"][matched])
         return {"loss_refine": loss}

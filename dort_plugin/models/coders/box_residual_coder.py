@@ -1,4 +1,5 @@
-"""Box residuals the refinement head predicts: ``(dx, dy, dz, dl, dw, dh, dyaw, dvx, dvy)``.
+"""``BoxResidualCoder``: box residuals the refinement head predicts,
+``(dx, dy, dz, dl, dw, dh, dyaw, dvx, dvy)``.
 
 Position and velocity residuals are differences (metres, m/s); size residuals are log ratios (so
 they are scale-free and sizes stay positive); the yaw residual is the wrapped angle difference.
