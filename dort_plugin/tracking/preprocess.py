@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from dort_plugin.registry import TASK_UTILS
-from dort_plugin.structures.iou import candidate_pairs, iou_3d_aligned, iou_3d_bounds
+from dort_plugin.structures.nms import class_nms_3d
 
 
 def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -19,39 +19,6 @@ def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
         scores: (N,).
     """
     return np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0], -scores))
-
-
-def class_nms_3d(boxes: np.ndarray, labels: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Greedy per-class NMS with the exact 3D IoU; boxes must be sorted by score descending.
-
-    Args:
-        boxes: (N, 9) sorted by score, best first.
-        labels: (N,) class indices; boxes of different classes never suppress each other.
-        iou_threshold: a box is dropped when its IoU with a better kept box exceeds this.
-
-    Returns:
-        (K,) indices of the kept boxes, ascending (i.e. still by score).
-    """
-    n = len(boxes)
-    # BEV candidates suffice: a pair without vertical overlap gets IoU 0 below.
-    better, worse = candidate_pairs(boxes, boxes)                      # row-major order
-    same = (better < worse) & (labels[better] == labels[worse])
-    better, worse = better[same], worse[same]
-    if len(better):
-        # Circle bounds decide most pairs; the exact IoU runs on the undecided rest only.
-        lower, upper = iou_3d_bounds(boxes[better], boxes[worse])
-        over = lower > iou_threshold
-        undecided = np.flatnonzero(~over & (upper > iou_threshold))
-        if len(undecided):
-            over[undecided] = iou_3d_aligned(boxes[better[undecided]],
-                                             boxes[worse[undecided]]) > iou_threshold
-        better, worse = better[over], worse[over]  # still ascending ``better``
-    suppressed = np.zeros(n, dtype=bool)
-    # ``better`` ascends, so when a pair is reached its better box's own fate is already final.
-    for i, j in zip(better.tolist(), worse.tolist()):
-        if not suppressed[i]:
-            suppressed[j] = True
-    return np.flatnonzero(~suppressed)
 
 
 @TASK_UTILS.register_module()

@@ -5,7 +5,8 @@ import torch
 
 from dort_plugin.models.coders import CenterPointBBoxCoder
 from dort_plugin.models.dense_heads import CenterPointHead
-from dort_plugin.models.task_utils import circle_nms, draw_gaussian, gaussian_radius
+from dort_plugin.models.task_utils import draw_gaussian, gaussian_radius
+from dort_plugin.structures.nms import circle_nms
 
 CODER = dict(type="CenterPointBBoxCoder", pc_range=(-8.0, -8.0), voxel_size=(0.5, 0.5), out_size_factor=2,
              post_center_range=(-10.0, -10.0, -5.0, 10.0, 10.0, 5.0), score_threshold=0.5)

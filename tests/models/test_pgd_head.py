@@ -6,9 +6,9 @@ import torch
 
 import dort_plugin.models  # noqa: F401  (registers the head, coder and losses)
 from dort_plugin.models.base_detector import undo_bda
-from dort_plugin.models.dense_heads.pgd_head import nms_bev
 from dort_plugin.registry import MODELS, TASK_UTILS
 from dort_plugin.structures.boxes import transform_boxes
+from dort_plugin.structures.nms import nms_bev
 
 IMG_H, IMG_W = 96, 160  # network input; stride 16 -> 6 x 10 cells
 FLIP = torch.tensor([[-1.0, 0, IMG_W], [0, 1, 0], [0, 0, 1]])  # horizontal image flip (an ida)

@@ -13,8 +13,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
+from dort_plugin.structures.nms import circle_nms
 
-from ..task_utils.circle_nms import circle_nms
 from ..task_utils.gaussian import draw_gaussian, gaussian_radius
 
 #: Regression branches and their channels, in the coder's CODE_LAYOUT order.

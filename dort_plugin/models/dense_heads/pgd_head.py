@@ -25,9 +25,7 @@ from torch import nn
 from dort_plugin.registry import MODELS, TASK_UTILS
 from dort_plugin.structures.boxes import box_corners
 from dort_plugin.structures.camera import project_points
-from dort_plugin.structures.iou import bev_iou
-
-from ..task_utils.circle_nms import greedy_suppress
+from dort_plugin.structures.nms import nms_bev
 
 # Regression groups of the head: name -> channels of its output.
 REG_BRANCHES = dict(offset=2, depth=1, log_size=3, yaw=1, velo=2)
@@ -45,23 +43,6 @@ def _tower(in_channels: int, channels: int, num_convs: int, groups: int) -> nn.S
 def _flatten_levels(maps: list) -> torch.Tensor:
     """Per-level maps ``(BN, K, h_l, w_l)`` -> ``(BN, P, K)`` with ``P = sum_l h_l * w_l``."""
     return torch.cat([m.flatten(2).transpose(1, 2) for m in maps], dim=1)
-
-
-def nms_bev(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor,
-            iou_thr: float) -> torch.Tensor:
-    """Class-aware greedy NMS on rotated BEV IoU.
-
-    Args:
-        boxes: (K, 9); scores: (K,); labels: (K,).
-        iou_thr: a box is suppressed by a higher-scoring box of its class with BEV IoU above this.
-
-    Returns:
-        (K',) int64 indices of the kept boxes, by descending score.
-    """
-    order = scores.argsort(descending=True)
-    boxes, labels = boxes[order], labels[order]
-    over = (bev_iou(boxes, boxes) > iou_thr) & (labels[:, None] == labels[None, :])
-    return order[greedy_suppress(over)]
 
 
 @MODELS.register_module()

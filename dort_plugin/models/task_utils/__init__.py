@@ -1,6 +1,6 @@
-"""Model-side task utilities shared by heads: Gaussian heatmap targets, NMS, target assignment."""
-from .circle_nms import circle_nms, greedy_suppress
+"""Model-side task utilities shared by heads: Gaussian heatmap targets, target assignment (NMS is
+``dort_plugin.structures.nms``)."""
 from .gaussian import draw_gaussian, gaussian_radius
 from .nearest_center_assigner import NearestCenterAssigner
 
-__all__ = ["NearestCenterAssigner", "circle_nms", "draw_gaussian", "gaussian_radius", "greedy_suppress"]
+__all__ = ["NearestCenterAssigner", "draw_gaussian", "gaussian_radius"]
