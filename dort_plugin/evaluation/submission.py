@@ -31,11 +31,14 @@ import numpy as np
 from dort_plugin.datasets.classes import ATTRIBUTES, CLASSES, DEFAULT_ATTRIBUTE
 from dort_plugin.evaluation.table import BoxTable
 from dort_plugin.evaluation.tracking import TRACKING_CLASSES
-from dort_plugin.structures.boxes import quaternions_to_yaw, transform_boxes, yaw_to_quaternions
-from dort_plugin.structures.transforms import invert_transform
+from dort_plugin.structures.backend import to_numpy
+from dort_plugin.structures.boxes import transform_boxes
+from dort_plugin.structures.transforms import invert_transform, quaternion_yaw, yaw_to_quaternion
 
 MAX_BOXES_PER_SAMPLE = 500
-MOVING_SPEED = 0.2  # m/s, mmdet3d's attribute rule
+# m/s: the speed above which a predicted box gets a moving attribute (mmdet3d's attribute rule);
+# not the demo's MOVING_SPEED (0.5 m/s), which selects moving ground truth for mATE_moving.
+ATTRIBUTE_SPEED_THRESHOLD = 0.2
 _VEHICLES = ("car", "construction_vehicle", "bus", "truck", "trailer")
 _CYCLES = ("bicycle", "motorcycle")
 
@@ -65,23 +68,17 @@ def attribute_names(names, velocity, mode: str = "default") -> list:
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
     out = []
     for name, s in zip(names, speed.tolist()):
-        if s > MOVING_SPEED and name in _VEHICLES:
+        if s > ATTRIBUTE_SPEED_THRESHOLD and name in _VEHICLES:
             out.append("vehicle.moving")
-        elif s > MOVING_SPEED and name in _CYCLES:
+        elif s > ATTRIBUTE_SPEED_THRESHOLD and name in _CYCLES:
             out.append("cycle.with_rider")
-        elif s <= MOVING_SPEED and name == "pedestrian":
+        elif s <= ATTRIBUTE_SPEED_THRESHOLD and name == "pedestrian":
             out.append("pedestrian.standing")
-        elif s <= MOVING_SPEED and name == "bus":
+        elif s <= ATTRIBUTE_SPEED_THRESHOLD and name == "bus":
             out.append("vehicle.stopped")
         else:
             out.append(DEFAULT_ATTRIBUTE[name])
     return out
-
-
-def _numpy(x) -> np.ndarray:
-    if hasattr(x, "detach"):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x)
 
 
 def boxes_to_global(boxes, ego2global) -> dict:
@@ -91,9 +88,9 @@ def boxes_to_global(boxes, ego2global) -> dict:
         dict of float64 arrays: ``translation`` (N, 3), ``size`` (N, 3) ``[w, l, h]``,
         ``rotation`` (N, 4) ``[w, x, y, z]``, ``velocity`` (N, 2), ``yaw`` (N,).
     """
-    boxes = _numpy(boxes).astype(np.float64).reshape(-1, 9)
+    boxes = to_numpy(boxes).astype(np.float64).reshape(-1, 9)
     g = transform_boxes(boxes, np.asarray(ego2global, np.float64))
-    return {"translation": g[:, 0:3], "size": g[:, [4, 3, 5]], "rotation": yaw_to_quaternions(g[:, 6]),
+    return {"translation": g[:, 0:3], "size": g[:, [4, 3, 5]], "rotation": yaw_to_quaternion(g[:, 6]),
             "velocity": g[:, 7:9], "yaw": g[:, 6]}
 
 
@@ -118,9 +115,9 @@ def _prediction_arrays(pred: dict, ego2global, tracking: bool, max_boxes: int) -
     token = pred.get("sample_token")
     if not isinstance(token, str) or not token:
         raise SubmissionError(f"prediction without a 'sample_token' (got {token!r})")
-    boxes = _numpy(pred["boxes"]).astype(np.float64).reshape(-1, 9)
-    scores = _numpy(pred["scores"]).astype(np.float64).reshape(-1)
-    labels = _numpy(pred["labels"]).astype(np.int64).reshape(-1)
+    boxes = to_numpy(pred["boxes"]).astype(np.float64).reshape(-1, 9)
+    scores = to_numpy(pred["scores"]).astype(np.float64).reshape(-1)
+    labels = to_numpy(pred["labels"]).astype(np.int64).reshape(-1)
     if not len(boxes) == len(scores) == len(labels):
         raise SubmissionError(f"sample {token}: boxes, scores and labels differ in length "
                               f"({len(boxes)}, {len(scores)}, {len(labels)})")
@@ -137,7 +134,7 @@ def _prediction_arrays(pred: dict, ego2global, tracking: bool, max_boxes: int) -
     if tracking:
         if "track_ids" not in pred:
             raise SubmissionError(f"sample {token}: tracking needs the field 'track_ids'")
-        raw_ids = _numpy(pred["track_ids"]).reshape(-1)
+        raw_ids = to_numpy(pred["track_ids"]).reshape(-1)
         if len(raw_ids) != len(boxes):
             raise SubmissionError(f"sample {token}: field 'track_ids' differs in length from 'boxes'")
         track_ids = np.asarray([str(t) for t in raw_ids.tolist()], dtype=object)
@@ -339,8 +336,7 @@ def submission_to_table(results: dict, tokens, tracking: bool = False, source: s
                 cols["attribute"].append(ATTRIBUTES.index(attr) if attr else -1)
                 cols["track"].append(-1)
     rotation = np.asarray(cols.pop("rotation"), np.float64).reshape(-1, 4)
-    # The devkit's yaw of the normalised quaternion (pyquaternion normalises).
-    yaw = quaternions_to_yaw(rotation / np.linalg.norm(rotation, axis=1, keepdims=True))
+    yaw = quaternion_yaw(rotation)  # normalised first, as pyquaternion does
     return BoxTable.from_columns(tokens, list(track_index), yaw=yaw, **{k: np.asarray(v) for k, v in cols.items()})
 
 

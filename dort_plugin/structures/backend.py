@@ -23,6 +23,11 @@ def namespace(*arrays):
     return np
 
 
+def to_numpy(x) -> np.ndarray:
+    """``x`` (tensor on any device, numpy array or array-like) as a numpy array, detached."""
+    return x.detach().cpu().numpy() if is_tensor(x) else np.asarray(x)
+
+
 def as_like(x, ref):
     """``x`` converted to the array type, floating dtype and device of ``ref``.
 
@@ -32,9 +37,7 @@ def as_like(x, ref):
     """
     if is_tensor(ref):
         return torch.as_tensor(x, dtype=ref.dtype, device=ref.device)
-    if is_tensor(x):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=ref.dtype if ref.dtype.kind == "f" else np.float64)
+    return np.asarray(to_numpy(x), dtype=ref.dtype if ref.dtype.kind == "f" else np.float64)
 
 
 def as_float(x):

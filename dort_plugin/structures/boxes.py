@@ -1,4 +1,4 @@
-"""3D boxes ``(N, 9)``: ``x, y, z, l, w, h, yaw, vx, vy`` (see ``shared/CONVENTIONS.md``).
+"""3D boxes ``(N, 9)``: ``x, y, z, l, w, h, yaw, vx, vy`` (see ``docs/conventions.md``).
 
 ``x, y, z`` is the gravity centre, ``l`` lies along the heading, ``w`` across it, ``h`` vertical,
 ``yaw`` is counter-clockwise about +z from +x, ``vx, vy`` are m/s in the frame's axes. Every
@@ -48,27 +48,6 @@ def limit_yaw(yaw, offset: float = 0.5, period: float = 2 * math.pi):
     """
     xp = namespace(yaw)
     return yaw - xp.floor(yaw / period + offset) * period
-
-
-def yaw_to_quaternions(yaw):
-    """Quaternions ``[w, x, y, z]`` (N, 4) of rotations by ``yaw`` (N,) about +z."""
-    xp = namespace(yaw)
-    half = yaw / 2.0
-    zero = xp.zeros_like(half)
-    return xp.stack([xp.cos(half), zero, zero, xp.sin(half)], axis=-1)
-
-
-def quaternions_to_yaw(q):
-    """Yaw (N,) of the rotated +x axis of unit quaternions ``[w, x, y, z]`` (N, 4), as the devkit.
-
-    For rotations that are not purely about z this is the heading of the projected +x axis.
-    """
-    xp = namespace(q)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    # First column of the rotation matrix: the image of +x.
-    rx = 1 - 2 * (y * y + z * z)
-    ry = 2 * (x * y + z * w)
-    return xp.arctan2(ry, rx)
 
 
 def _place_bev(local, boxes):

@@ -1,6 +1,6 @@
 """Rigid transforms and rotations: the one place for quaternion and 4x4 helpers.
 
-Conventions (see ``shared/CONVENTIONS.md``): a transform ``a2b`` is a 4x4 homogeneous matrix that
+Conventions (see ``docs/conventions.md``): a transform ``a2b`` is a 4x4 homogeneous matrix that
 maps points of frame ``a`` to frame ``b``; quaternions are ``[w, x, y, z]`` as nuScenes stores them.
 All functions take and return float64 numpy arrays.
 """
@@ -41,15 +41,30 @@ def matrix_to_quaternion(rot) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-def yaw_to_quaternion(yaw: float) -> np.ndarray:
-    """Quaternion ``[w, x, y, z]`` of a rotation by ``yaw`` radians about +z."""
-    return np.array([np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)])
+def yaw_to_quaternion(yaw) -> np.ndarray:
+    """Quaternions ``[w, x, y, z]`` (..., 4) of rotations by ``yaw`` (...,) radians about +z."""
+    half = np.asarray(yaw, dtype=np.float64) / 2.0
+    zero = np.zeros_like(half)
+    return np.stack([np.cos(half), zero, zero, np.sin(half)], axis=-1)
 
 
-def quaternion_yaw(q) -> float:
-    """Yaw (radians, about +z, in [-pi, pi]) of the rotated +x axis, as the devkit computes it."""
-    v = quaternion_to_matrix(q) @ np.array([1.0, 0.0, 0.0])
-    return float(np.arctan2(v[1], v[0]))
+def quaternion_yaw(q):
+    """Yaw (radians, about +z, in [-pi, pi]) of the rotated +x axis, as the devkit computes it.
+
+    Args:
+        q: one quaternion ``[w, x, y, z]`` (4,) or several (N, 4), normalised first (as
+            pyquaternion does). For rotations that are not purely about z this is the heading of
+            the projected +x axis.
+
+    Returns:
+        a float for one quaternion, else (N,).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    norm = np.linalg.norm(q) if q.ndim == 1 else np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q / norm, -1, 0)
+    # First column of the rotation matrix: the image of +x.
+    yaw = np.arctan2(2 * (x * y + z * w), 1 - 2 * (y * y + z * z))
+    return float(yaw) if q.ndim == 1 else yaw
 
 
 def make_transform(rotation=None, translation=None) -> np.ndarray:
@@ -78,7 +93,3 @@ def apply_transform(t, points) -> np.ndarray:
     t = np.asarray(t, dtype=np.float64)
     return points @ t[:3, :3].T + t[:3, 3]
 
-
-def wrap_angle(angle):
-    """Wrap radians to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

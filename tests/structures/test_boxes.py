@@ -6,8 +6,7 @@ import torch
 
 from dort_plugin.structures import transforms as tf
 from dort_plugin.structures.boxes import (bev_corners, box_corners, check_boxes, limit_yaw,
-                                          quaternions_to_yaw, shift_boxes_in_time,
-                                          transform_boxes, yaw_to_quaternions)
+                                          shift_boxes_in_time, transform_boxes)
 
 
 def random_boxes(rng, n):
@@ -103,15 +102,19 @@ def test_limit_yaw_wraps_to_half_open_interval():
     np.testing.assert_allclose(limit_yaw(torch.tensor(yaw)).numpy(), out)
 
 
-def test_yaw_quaternion_round_trip_matches_transforms():
+def test_yaw_quaternion_round_trip_one_and_many():
     yaw = np.linspace(-3.1, 3.1, 13)
-    q = yaw_to_quaternions(yaw)
-    np.testing.assert_allclose(q[5], tf.yaw_to_quaternion(yaw[5]), atol=1e-12)
-    np.testing.assert_allclose(quaternions_to_yaw(q), yaw, atol=1e-12)
-    # A tilted rotation: the yaw of the projected heading, as the devkit computes it.
-    q_tilt = tf.matrix_to_quaternion(tf.quaternion_to_matrix(tf.yaw_to_quaternion(1.0))
-                                     @ tf.quaternion_to_matrix([0.99, 0.1, 0.05, 0.0]))
-    assert quaternions_to_yaw(q_tilt[None])[0] == pytest.approx(tf.quaternion_yaw(q_tilt))
+    q = tf.yaw_to_quaternion(yaw)
+    assert q.shape == (13, 4)
+    np.testing.assert_allclose(q[5], [math.cos(yaw[5] / 2), 0.0, 0.0, math.sin(yaw[5] / 2)], atol=1e-15)
+    np.testing.assert_allclose(tf.quaternion_yaw(3.0 * q), yaw, atol=1e-12)  # normalised first
+    assert tf.quaternion_yaw(q[5]) == pytest.approx(yaw[5], abs=1e-12)
+    # A tilted rotation: the yaw of the projected heading (the rotated +x axis), as the devkit.
+    tilted = tf.quaternion_to_matrix(tf.yaw_to_quaternion(1.0)) @ tf.quaternion_to_matrix([0.99, 0.1, 0.05, 0.0])
+    q_tilt = tf.matrix_to_quaternion(tilted)
+    heading = tilted[:, 0]
+    assert tf.quaternion_yaw(q_tilt) == pytest.approx(math.atan2(heading[1], heading[0]), abs=1e-12)
+    assert tf.quaternion_yaw(q_tilt[None])[0] == pytest.approx(tf.quaternion_yaw(q_tilt), abs=1e-15)
 
 
 def test_shift_boxes_in_time():

@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from dort_plugin.registry import MODELS
+from dort_plugin.structures.camera import project_points
 from .frustum_sampling import sample_lifted_frustum
 
 MOTIONS = ("pred", "static", "gt")
@@ -105,19 +106,16 @@ class LocalVolumeRoIExtractor(nn.Module):
         moved = points[:, None] - dt[:, :, None, None] * torch.cat(
             [velocity, velocity.new_zeros(R, 1)], -1)[:, None, None]               # (R, T, P, 3)
 
-        # current reference -> camera n of frame t, then pixels of the network's image.
+        # Camera n of frame t -> current reference frame, then pixels of the network's image.
         cam2cur = batch["ref2cur"].to(boxes)[:, :, None] @ batch["cam2ref"].to(boxes)  # (B, T, N, 4, 4)
-        cur2cam = torch.linalg.inv(cam2cur)[batch_idx]                             # (R, T, N, 4, 4)
-        K = (batch["ida"].to(boxes) @ batch["intrinsics"].to(boxes))[batch_idx]    # (R, T, N, 3, 3)
-        p_cam = torch.einsum("rtnij,rtpj->rtnpi", cur2cam[..., :3, :3], moved) + cur2cam[..., None, :3, 3]
-        z = p_cam[..., 2]
-        pix = torch.einsum("rtnij,rtnpj->rtnpi", K, p_cam)
-        z_safe = z.clamp(min=1e-3)
-        u = pix[..., 0] / z_safe / stride - 0.5   # feature-cell coordinates (centres at integers)
-        v = pix[..., 1] / z_safe / stride - 0.5
+        uv, z, in_front = project_points(moved[:, :, None], batch["intrinsics"].to(boxes)[batch_idx],
+                                         cam2cur[batch_idx], batch["ida"].to(boxes)[batch_idx])
+        # (R, T, N, P, 2) pixels and (R, T, N, P) depths -> feature-cell coordinates (centres at integers)
+        u = uv[..., 0] / stride - 0.5
+        v = uv[..., 1] / stride - 0.5
         dmin, _, step = depth_bins
         d = (z - dmin) / step - 0.5
-        visible = (z > 1e-3) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1) & (d >= 0) & (d <= D - 1)
+        visible = in_front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1) & (d >= 0) & (d <= D - 1)
 
         r, t, n, p = visible.nonzero(as_tuple=True)
         view = (batch_idx[r] * T + t) * N + n
