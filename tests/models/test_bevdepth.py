@@ -54,7 +54,7 @@ def test_predict_undoes_bda():
     bda = torch.tensor([[0.0, -1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]])
     batch["bda"] = bda[None]  # rotation by 90 degrees composed with a flip
     in_bda_frame = transform_boxes(batch["gt_boxes"][0], bda)
-    model.head.predict = lambda preds: [dict(boxes=in_bda_frame.clone(), scores=torch.ones(2),
+    model.bbox_head.predict = lambda preds: [dict(boxes=in_bda_frame.clone(), scores=torch.ones(2),
                                              labels=torch.tensor([0, 8]))]
     out = model.predict(batch)
     assert torch.allclose(out[0]["boxes"], batch["gt_boxes"][0], atol=1e-5)
@@ -94,3 +94,28 @@ def test_sample_without_boxes_trains():
     losses = model.loss(batch)
     assert losses["loss_bbox"] == 0 and torch.isfinite(losses["loss_heatmap"]) and losses["loss_heatmap"] > 0
     sum(losses.values()).backward()
+
+
+def test_checkpoints_from_before_the_bbox_head_rename_still_load():
+    """``head`` became ``bbox_head``: an old state dict (``head.*`` keys) loads strictly, alone and
+    inside DORT, and gives the same predictions."""
+    torch.manual_seed(0)
+    model = MODELS.build(tiny_cfg(2)).eval()
+    old = {k.replace("bbox_head.", "head.", 1) if k.startswith("bbox_head.") else k: v
+           for k, v in model.state_dict().items()}
+    assert any(k.startswith("head.") for k in old) and not any(k.startswith("bbox_head.") for k in old)
+    torch.manual_seed(1)
+    fresh = MODELS.build(tiny_cfg(2)).eval()
+    fresh.load_state_dict(old)  # strict
+    batch = tiny_batch(2)
+    with torch.no_grad():
+        assert torch.equal(fresh.predict(batch)[0]["boxes"], model.predict(batch)[0]["boxes"])
+    dort = MODELS.build(dict(type="DORT", proposal_detector=tiny_cfg(2),
+                             roi_extractor=dict(type="LocalVolumeRoIExtractor", cell_size=2.0),
+                             refine_head=dict(type="RecurrentRefineHead", block_channels=(8,), mlp_channels=(8, 8, 8))))
+    dort_old = {k.replace("proposal_detector.bbox_head.", "proposal_detector.head.", 1): v
+                for k, v in dort.state_dict().items()}
+    dort.load_state_dict(dort_old)  # strict
+    dort.proposal_detector.load_state_dict(old)  # what proposal_checkpoint does
+    loaded = dort.proposal_detector.bbox_head.state_dict()
+    assert all(torch.equal(loaded[k], v) for k, v in model.bbox_head.state_dict().items())

@@ -74,5 +74,5 @@ def test_paper_configs_build(name, frames):
     # too slow for a unit test on CPU).
     with torch.no_grad():
         bev = torch.zeros(1, 80 * frames, 32, 32)
-        out = model.head(model.bev_neck([bev] + list(model.bev_backbone(bev))))
+        out = model.bbox_head(model.bev_neck([bev] + list(model.bev_backbone(bev))))
     assert out["heatmap"].shape == (1, 10, 32, 32)

@@ -78,7 +78,7 @@ def test_temporal_model_trains_and_predicts_on_pipeline_batches(batch):
     torch.manual_seed(0)
     cfg = tiny_cfg(2)
     cfg["view_transformer"].update(dbound=(1.0, 41.0, 1.0), xbound=GRID, ybound=GRID)
-    cfg["head"]["bbox_coder"].update(pc_range=(GRID[0], GRID[0]), voxel_size=(GRID[2], GRID[2]),
+    cfg["bbox_head"]["bbox_coder"].update(pc_range=(GRID[0], GRID[0]), voxel_size=(GRID[2], GRID[2]),
                                      post_center_range=(-40.0, -40.0, -10.0, 40.0, 40.0, 10.0))
     model = MODELS.build(cfg)
     losses = model.loss(batch)

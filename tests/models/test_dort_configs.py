@@ -36,7 +36,7 @@ def trainable_grads(module) -> list:
 SYNTHETIC = ["dort_bevdepth_r18_synthetic.py", "dort_pgd_r18_synthetic.py"]
 # The score threshold of each detector's decoder: an untrained detector's scores are arbitrary
 # (PGD's start near its focal-loss prior 0.01), so the predict test keeps every box.
-SCORE_THRESHOLD = {SYNTHETIC[0]: "model.proposal_detector.head.bbox_coder.score_threshold",
+SCORE_THRESHOLD = {SYNTHETIC[0]: "model.proposal_detector.bbox_head.bbox_coder.score_threshold",
                    SYNTHETIC[1]: "model.proposal_detector.bbox_head.test_cfg.score_thr"}
 
 

@@ -19,7 +19,7 @@ def tiny_cfg(num_frames=1):
                           num_stages=3, strides=(1, 2, 2), out_indices=(0, 1, 2), with_stem=False),
         bev_neck=dict(type="SECONDFPN", in_channels=(C * num_frames, 16, 32, 64), out_channels=(8, 8, 8, 8),
                       upsample_strides=(1, 1, 2, 4)),
-        head=dict(type="CenterPointHead", in_channels=32, num_classes=10, shared_channels=16,
+        bbox_head=dict(type="CenterPointHead", in_channels=32, num_classes=10, shared_channels=16,
                   head_channels=16, bbox_coder=dict(type="CenterPointBBoxCoder", pc_range=(-8.0, -8.0),
                                                     voxel_size=(0.5, 0.5), out_size_factor=1,
                                                     score_threshold=0.0, max_num=50),

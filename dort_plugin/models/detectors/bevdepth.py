@@ -32,7 +32,8 @@ class BEVDepth(BaseDetector):
         view_transformer: config of an ``LSSViewTransformer``.
         bev_backbone, bev_neck: configs of the BEV encoder (e.g. ``ResNet(with_stem=False)`` and
             ``SECONDFPN`` back to the BEV grid's resolution).
-        head: config of a ``CenterPointHead``.
+        bbox_head: config of a ``CenterPointHead`` (``bbox_head`` as in ``PGD`` and mmdet3d's
+            single-stage detectors; checkpoints saved when it was called ``head`` still load).
         num_frames: frames ``T`` used (1 = current only); the BEV encoder's input has
             ``T * context_channels`` channels.
         detach_past: compute past frames without gradients (BEVDepth's memory saving); the
@@ -43,7 +44,7 @@ class BEVDepth(BaseDetector):
     """
 
     def __init__(self, img_backbone: dict, img_neck: dict, view_transformer: dict,
-                 bev_backbone: dict, bev_neck: dict, head: dict, num_frames: int = 1,
+                 bev_backbone: dict, bev_neck: dict, bbox_head: dict, num_frames: int = 1,
                  detach_past: bool = True, depth_loss_weight: float = 3.0,
                  bev_neck_with_input: bool = True):
         super().__init__()
@@ -54,7 +55,7 @@ class BEVDepth(BaseDetector):
         self.view_transformer = MODELS.build(view_transformer)
         self.bev_backbone = MODELS.build(bev_backbone)
         self.bev_neck = MODELS.build(bev_neck)
-        self.head = MODELS.build(head)
+        self.bbox_head = MODELS.build(bbox_head)
         self.num_frames = num_frames
         self.detach_past = detach_past
         self.depth_loss_weight = depth_loss_weight
@@ -65,6 +66,13 @@ class BEVDepth(BaseDetector):
             raise ValueError(f"BEVDepth: bev_backbone takes {first_conv.in_channels} channels but "
                              f"num_frames={num_frames} x view_transformer.context_channels="
                              f"{self.view_transformer.context_channels} gives {bev_channels}")
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # Checkpoints from before the rename of ``head`` to ``bbox_head``: move their keys over.
+        old = prefix + "head."
+        for key in [k for k in state_dict if k.startswith(old)]:
+            state_dict[prefix + "bbox_head." + key[len(old):]] = state_dict.pop(key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def _frame(self, batch: dict, t: int) -> tuple:
         """Image features, frustum and BEV map of frame ``t`` (in the current reference frame)."""
@@ -116,7 +124,7 @@ class BEVDepth(BaseDetector):
         """``loss_heatmap``, ``loss_bbox`` (CenterPoint) and ``loss_depth`` (BEVDepth)."""
         _check_batch(batch, ("gt_boxes", "gt_labels", "depth_gt"))
         feats = feats if feats is not None else self.extract_feat(batch)
-        losses = self.head.loss(self.head(feats["bev_feats"]), batch["gt_boxes"], batch["gt_labels"])
+        losses = self.bbox_head.loss(self.bbox_head(feats["bev_feats"]), batch["gt_boxes"], batch["gt_labels"])
         depth = feats["frustum"]["depth"]
         supervised = 1 if self.detach_past else self.num_frames
         valid = torch.ones(depth.shape[:2], dtype=torch.bool, device=depth.device)
@@ -132,4 +140,4 @@ class BEVDepth(BaseDetector):
         """Boxes per sample in the feature frame (``bda`` applied): ``boxes (K, 9)``, ``scores``,
         ``labels``; :meth:`BaseDetector.predict` undoes ``bda``."""
         feats = feats if feats is not None else self.extract_feat(batch)
-        return self.head.predict(self.head(feats["bev_feats"]))
+        return self.bbox_head.predict(self.bbox_head(feats["bev_feats"]))
