@@ -3,7 +3,7 @@
 Cameras follow OpenCV (x right, y down, z forward = depth). Pixels are ``(u, v)`` with ``u``
 along the width and the origin at the top-left pixel's *corner*: pixel ``(j, i)`` covers
 ``[j, j + 1) x [i, i + 1)``, so a point is inside a ``W x H`` image when ``0 <= u < W`` and
-``0 <= v < H``. The network's intrinsics are ``ida @ K`` (see ``shared/CONVENTIONS.md``).
+``0 <= v < H``. The network's intrinsics are ``ida @ K`` (see ``docs/conventions.md``).
 """
 from __future__ import annotations
 
