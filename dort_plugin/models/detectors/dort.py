@@ -3,18 +3,18 @@
 Pipeline per batch:
 
 1. The proposal detector runs (``extract_feat`` then ``predict_raw``: boxes in the feature frame,
-   ``bda`` applied, where the frustum, ``cam2ref`` and the ground truth are); its image features and, when
-   it is LSS-based (BEVDepth-style), its 2.5D frustum are reused. A detector without a frustum
-   (PGD-style) gets DORT's own ``view_transformer`` lifted from its image features.
+   ``bda`` applied, where the frustum, ``cam2ref`` and the ground truth are); its image features
+   and, when it is LSS-based (BEVDepth-style), its 2.5D frustum are reused. A detector without a
+   frustum (PGD-style) gets DORT's own ``view_transformer`` lifted from its image features.
 2. The top-scoring proposals (at most ``max_proposals`` per sample) are refined ``num_iters``
    times by the ``refine_head`` on local volumes from the ``roi_extractor``; the rest pass through.
 3. Training: proposals come from the detector, from noisy ground truth (``noisy_gt``, a
    ``NoisyGTProposals`` config, as augmentation), or both; the ``assigner`` (``TASK_UTILS``,
    default ``NearestCenterAssigner``: the nearest ground truth of the proposal's class within 2 m in
    BEV) gives each proposal its target; the matched ones are refined and the head's
-   ``loss_refine`` (the Laplacian loss, summed over iterations) trains it. With ``freeze_proposal_detector``
-   (the paper's schedule: detector first) the detector is in eval mode without gradients;
-   otherwise its own losses join.
+   ``loss_refine`` (the Laplacian loss, summed over iterations) trains it. With
+   ``freeze_proposal_detector`` (the paper's schedule: detector first) the detector is in eval
+   mode without gradients; otherwise its own losses join.
 
 The score of a refined box is its proposal's score. ``bda`` is undone once, by
 :meth:`BaseDetector.predict` on the output of :meth:`DORT.predict_raw`.

@@ -37,7 +37,8 @@ class LaplacianLoss(nn.Module):
     def __init__(self, beta: float = 0.0, attribute_weights=None, loss_weight: float = 1.0):
         super().__init__()
         self.beta = float(beta)
-        self.attribute_weights = None if attribute_weights is None else tuple(float(w) for w in attribute_weights)
+        self.attribute_weights = (None if attribute_weights is None
+                                  else tuple(float(w) for w in attribute_weights))
         self.loss_weight = float(loss_weight)
 
     def forward(self, pred: torch.Tensor, log_sigma: torch.Tensor, target: torch.Tensor,
