@@ -23,17 +23,50 @@ BEVDepth-style checkpoint, with nothing trained:
    cheap, and which loss learns (docs/results.md, "What made the refinement learn").
 
     python benchmarks/probe_frustum_signal.py --checkpoint work_dirs/demo/detector/latest.pth
+
+``--smoke`` runs every probe on a throw-away two-scene dataset around an untrained detector, one
+batch of one sample per split and 5 fitting steps (seconds; the figures mean nothing).
 """
 from __future__ import annotations
 
 import argparse
 import copy
 import json
+import tempfile
+from pathlib import Path
 
 import torch
 
 from dort_plugin import demo
 from dort_plugin.engine.runner import Runner, move_to_device
+from dort_plugin.registry import MODELS
+
+
+SMOKE_LOADER = {"train_dataloader.batch_size": 1, "train_dataloader.num_workers": 0}
+# Every proposal of the untrained detector is a candidate and matches within 10 m, so that some
+# proposals of every smoke sample have a ground truth.
+SMOKE_MODEL = {"model.max_proposals": 300, "model.assigner.max_distance": 10.0}
+
+
+def smoke_setup(work: Path) -> tuple:
+    """For ``--smoke``: a synthetic dataset of 2 scenes x 2 keyframes (192 x 112 images) with its
+    info cache, and an untrained checkpoint of the demo's detector, in ``work``.
+
+    Returns:
+        the dataset root, the detector config (``SMOKE_LOADER``: batches of 1) and the checkpoint.
+    """
+    from dort_plugin.commands.create_infos import create_infos
+    from dort_plugin.datasets.synthetic import generate_synthetic_dataset
+
+    root = generate_synthetic_dataset(work / "data", num_scenes=2, samples_per_scene=2, seed=0,
+                                      image_size=(192, 112), version=demo.VERSION, progress=False)
+    create_infos(root, demo.VERSION)
+    det_cfg = demo.detector_config(root, work / "detector", 0)
+    det_cfg.merge_from_dict(SMOKE_LOADER)
+    checkpoint = work / "detector.pth"
+    torch.manual_seed(0)  # the same untrained detector every run
+    torch.save({"state_dict": MODELS.build(det_cfg.model).state_dict()}, checkpoint)
+    return root, det_cfg, checkpoint
 
 
 def batches(runner, cfg, split: str, limit: int):
@@ -126,17 +159,32 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", required=True, help="a trained bevdepth_r18_2key_synthetic checkpoint")
+    parser.add_argument("--checkpoint", help="a trained bevdepth_r18_2key_synthetic checkpoint")
     parser.add_argument("--root", default="data/synthetic")
     parser.add_argument("--train-batches", type=int, default=80)
     parser.add_argument("--val-batches", type=int, default=20)
     parser.add_argument("--out", help="write the figures as JSON here")
+    parser.add_argument("--smoke", action="store_true", help="a seconds-long run on throw-away data (see above)")
     args = parser.parse_args()
+    if not (args.checkpoint or args.smoke):
+        parser.error("--checkpoint is required (or --smoke)")
+    with tempfile.TemporaryDirectory() as tmp:
+        run(args, Path(tmp))
 
-    root = demo.ensure_dataset(args.root)
-    det_cfg = demo.detector_config(root, "work_dirs/probe_frustum_signal", 0)
-    cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", "work_dirs/probe_frustum_signal", 0)
+
+def run(args, tmp: Path) -> None:
+    steps = 200
+    if args.smoke:
+        _, det_cfg, args.checkpoint = smoke_setup(tmp)
+        args.train_batches = args.val_batches = 1
+        steps = 5
+    else:
+        det_cfg = demo.detector_config(demo.ensure_dataset(args.root), "work_dirs/probe_frustum_signal", 0)
+    work_dir = tmp / "dort" if args.smoke else "work_dirs/probe_frustum_signal"
+    cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", work_dir, 0)
     cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None})
+    if args.smoke:
+        cfg.merge_from_dict({**SMOKE_LOADER, **SMOKE_MODEL})
     runner = Runner(cfg, work_dir=cfg.work_dir, progress=False)
     model = runner.model.eval()
 
@@ -159,9 +207,11 @@ def main() -> None:
                  share_mode_within_1p5m=float((err[:, 0].abs() < 1.5).double().mean()),
                  peak_probability_median=float(err[:, 2].median()))
     flat = {k: (x.flatten(1), y) for k, (x, y) in sets.items()}
-    readout = [ridge_readout(*flat["train"], *flat["val"], lam) for lam in (10.0, 100.0, 1000.0)]
-    fits = [fit_refine_net(model.refine_head.net, *[t.float() for t in sets["train"] + sets["val"]], loss, beta)
-            for loss, beta in (("l1", 0.0), ("laplacian", 0.0), ("laplacian", 1.0))]
+    readout, fits = [], []
+    if all(len(x) for x, _ in sets.values()):  # an untrained smoke detector may match nothing
+        readout = [ridge_readout(*flat["train"], *flat["val"], lam) for lam in (10.0, 100.0, 1000.0)]
+        fits = [fit_refine_net(model.refine_head.net, *[t.float() for t in sets["train"] + sets["val"]], loss,
+                               beta, steps=steps) for loss, beta in (("l1", 0.0), ("laplacian", 0.0), ("laplacian", 1.0))]
     print(f"depth at {depth['boxes']} val objects: median |error| {depth['mode_error_median']:.2f} m (most "
           f"likely bin), {depth['expected_error_median']:.2f} m (expected depth); "
           f"{100 * depth['share_mode_within_1p5m']:.0f}% within 1.5 m; median peak probability "
@@ -171,7 +221,7 @@ def main() -> None:
     for r in readout:
         print(f"  lambda {r['lam']:>6.0f}: val R^2 x {r['r2_x']:+.3f} y {r['r2_y']:+.3f}; centre error "
               f"{r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
-    print("RefineNet fitted alone to the same proposals (200 steps of 128):")
+    print(f"RefineNet fitted alone to the same proposals ({steps} steps of 128):")
     for r in fits:
         name = "L1" if r["loss"] == "l1" else f"Laplacian beta={r['beta']:g}"
         print(f"  {name:<20} val centre error {r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")

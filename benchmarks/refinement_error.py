@@ -10,17 +10,23 @@ trunk per attribute group").
 
     python benchmarks/refinement_error.py --config work_dirs/demo/dort_pred/config.py \\
         --checkpoint work_dirs/demo/dort_pred/latest.pth
+
+``--smoke`` runs it on a throw-away two-scene dataset with an untrained DORT around an untrained
+detector, one val batch of one sample (seconds; the figures mean nothing).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import tempfile
+from pathlib import Path
 
 import torch
 
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner
-from probe_frustum_signal import batches  # the val batches with annotations, as the probes read them
+from dort_plugin import demo
+from probe_frustum_signal import SMOKE_LOADER, SMOKE_MODEL, batches, smoke_setup  # the probes' val batches
 from registry import Config
 
 BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
@@ -61,21 +67,35 @@ def summarise(centre: torch.Tensor, velocity: torch.Tensor) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", required=True, help="the DORT config (e.g. the work dir's config.py)")
-    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--config", help="the DORT config (e.g. the work dir's config.py)")
+    parser.add_argument("--checkpoint")
     parser.add_argument("--split", default="val")
     parser.add_argument("--batches", type=int, default=100, help="at most this many batches of the training loader's size")
     parser.add_argument("--min-speed", type=float, default=0.0,
                         help="count only proposals matched to ground truth faster than this (m/s)")
     parser.add_argument("--out", help="write the figures as JSON here")
+    parser.add_argument("--smoke", action="store_true", help="a seconds-long run on throw-away data (see above)")
     args = parser.parse_args()
+    if not ((args.config and args.checkpoint) or args.smoke):
+        parser.error("--config and --checkpoint are required (or --smoke)")
+    with tempfile.TemporaryDirectory() as tmp:
+        run(args, Path(tmp))
 
-    cfg = Config.fromfile(args.config)
+
+def run(args, tmp: Path) -> None:
+    if args.smoke:
+        _, det_cfg, det_checkpoint = smoke_setup(tmp)
+        cfg = demo.dort_config(det_cfg, det_checkpoint, "pred", tmp / "dort", 0)
+        cfg.merge_from_dict({**SMOKE_LOADER, **SMOKE_MODEL})
+        args.batches = 1
+    else:
+        cfg = Config.fromfile(args.config)
     cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None})
-    runner = Runner(cfg, work_dir="work_dirs/refinement_error", progress=False)
+    runner = Runner(cfg, work_dir=tmp / "runner" if args.smoke else "work_dirs/refinement_error", progress=False)
     model = runner.model
-    state = load_checkpoint(args.checkpoint)
-    model.load_state_dict(state.get("state_dict", state))
+    if not args.smoke:  # the smoke run's DORT stays untrained
+        state = load_checkpoint(args.checkpoint)
+        model.load_state_dict(state.get("state_dict", state))
     model.eval()
     centres, velocities = [], []
     with torch.no_grad():
