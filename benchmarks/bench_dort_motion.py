@@ -13,7 +13,7 @@ every stage for 2 iterations on a tiny generated dataset in a temporary director
 nothing; it keeps the script running).
 
 ``--cfg-options KEY=VALUE ...`` changes every DORT config (e.g.
-``model.refine_head.loss_beta=0.0``), for ablations of the refinement around one detector.
+``model.refine_head.loss_refine.beta=0.0``), for ablations of the refinement around one detector.
 """
 from __future__ import annotations
 

@@ -68,7 +68,7 @@ def test_benchmark_smoke_mode_runs_and_prints_its_figures(script, tmp_path):
 def test_refinement_error_says_when_no_proposal_is_matched(tmp_path):
     # Nothing lies within a millimetre of a ground truth: the script must say so, not crash on empty tensors.
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "refinement_error.py"), "--smoke",
-                           "--cfg-options", "model.match_distance=0.001"], cwd=tmp_path, capture_output=True,
+                           "--cfg-options", "model.assigner.max_distance=0.001"], cwd=tmp_path, capture_output=True,
                           text=True, timeout=600, env=_env())
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "0 matched proposals on val" in proc.stdout and "nothing to measure" in proc.stdout, proc.stdout
