@@ -1,8 +1,9 @@
 """``dort analyze depth-bias``: the paper's Sec. 3.1 / Fig. 3 on any nuScenes-layout dataset."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from dort_plugin.utils.io import atomic_write_json
 
 
 def add_parser(subparsers) -> None:
@@ -39,7 +40,7 @@ def depth_bias_report(infos, out_dir, gaps=(1, 2, 4), moving_speed=0.5) -> dict:
              f"at > {moving_speed:g} m/s)")
     img = line_plot(series, title, "object speed (m/s)", "median |depth error| (m)")
     cv2.imwrite(str(out_dir / "depth_bias.png"), img)
-    (out_dir / "depth_bias.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_json(out_dir / "depth_bias.json", summary, indent=2)
     return summary
 
 

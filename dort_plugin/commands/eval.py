@@ -7,14 +7,13 @@ dataset's own (``<root>/<version>/splits.json`` when it defines it, else the off
 """
 from __future__ import annotations
 
-import json
 import sys
 import tempfile
-from pathlib import Path
 
 from dort_plugin.evaluation.detection import format_detection_summary
 from dort_plugin.evaluation.submission import SubmissionError, load_submission
 from dort_plugin.evaluation.tracking import format_tracking_summary
+from dort_plugin.utils.io import atomic_write_json
 
 
 def default_split(version: str) -> str:
@@ -84,8 +83,6 @@ def run(args) -> int:
             print(format_detection_summary(summary))
         print(f"Eval time: {summary['eval_time']:.1f}s")
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump(summary, f, indent=2)
+        atomic_write_json(args.out, summary, indent=2)
         print(f"wrote {args.out}")
     return 0

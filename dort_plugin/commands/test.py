@@ -1,8 +1,7 @@
 """``dort test CONFIG CKPT``: batched inference, the official submission JSON and the metric table."""
 from __future__ import annotations
 
-import json
-from pathlib import Path
+from dort_plugin.utils.io import atomic_write_json
 
 
 def add_parser(subparsers) -> None:
@@ -58,8 +57,7 @@ def run(args) -> int:
     if "tracking" in summaries:
         print(format_tracking_summary(summaries["tracking"]))
     if args.metrics_out:
-        Path(args.metrics_out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.metrics_out).write_text(json.dumps(summaries, indent=2))
+        atomic_write_json(args.metrics_out, summaries, indent=2)
         print(f"wrote {args.metrics_out}")
     if args.out:
         print(f"wrote {args.out}")

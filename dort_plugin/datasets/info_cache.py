@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dort_plugin.utils.io import atomic_write_json
+
 FORMAT = 1
 _MATRICES = ("ego2global", "sensor2ego", "intrinsic", "cam2ref")
 _INT_ARRAYS = ("labels", "num_lidar_pts", "num_radar_pts")
@@ -62,12 +64,12 @@ def _from_json(info: dict) -> dict:
 
 
 def save_info_cache(path, infos: list, metadata: dict) -> None:
-    """Write infos and their metadata (see the module doc) as strict JSON."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write infos and their metadata (see the module doc) as strict JSON.
+
+    The write is atomic: a full disk or a killed process leaves the previous cache intact.
+    """
     payload = {"metadata": dict(metadata, format=FORMAT), "infos": [_to_json(info) for info in infos]}
-    with open(path, "w") as f:
-        json.dump(payload, f, allow_nan=False, separators=(",", ":"))
+    atomic_write_json(path, payload, allow_nan=False, separators=(",", ":"))
 
 
 def load_info_cache(path) -> tuple:

@@ -33,6 +33,7 @@ from dort_plugin.evaluation.table import BoxTable
 from dort_plugin.evaluation.tracking import TRACKING_CLASSES
 from dort_plugin.structures.boxes import quaternions_to_yaw, transform_boxes, yaw_to_quaternions
 from dort_plugin.structures.transforms import invert_transform
+from dort_plugin.utils.io import atomic_write_json
 
 MAX_BOXES_PER_SAMPLE = 500
 MOVING_SPEED = 0.2  # m/s, mmdet3d's attribute rule
@@ -235,12 +236,8 @@ def predictions_to_table(predictions, infos, tracking: bool = False, attribute: 
 
 
 def write_submission(path, submission: dict) -> Path:
-    """Write a submission JSON (the devkit's result file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(submission, f)
-    return path
+    """Write a submission JSON (the devkit's result file) atomically: a failed write keeps the old file."""
+    return atomic_write_json(path, submission)
 
 
 def read_submission(path) -> dict:

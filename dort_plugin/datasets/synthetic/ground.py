@@ -36,7 +36,7 @@ class Ground:
         lo = np.array([x.min(), y.min()]) - _LATERAL_MARGIN
         hi = np.array([x.max(), y.max()]) + _LATERAL_MARGIN
         path.shift(-lo)
-        self.shape = tuple(np.ceil((hi - lo)[::-1] / MAP_RESOLUTION).astype(int))  # (rows, cols)
+        self.shape = tuple(int(n) for n in np.ceil((hi - lo)[::-1] / MAP_RESOLUTION))  # (rows, cols)
         self.mask = np.zeros(self.shape, np.uint8)
         albedo = np.empty(self.shape + (3,), np.uint8)
         albedo[:] = GRASS
@@ -78,8 +78,10 @@ class Ground:
             (H, W, 3) float32 BGR (grass colour outside the raster).
         """
         xy = xy.astype(np.float32, copy=False)
-        col = xy[..., 0] * (1 / MAP_RESOLUTION) - 0.5
-        row = (self.shape[0] - 0.5) - xy[..., 1] * (1 / MAP_RESOLUTION)
+        # cv2.remap takes float32 maps only; under numpy 2's promotion rules a numpy float64
+        # scalar would turn the maps into float64, so the arithmetic stays in float32.
+        col = xy[..., 0] * np.float32(1 / MAP_RESOLUTION) - np.float32(0.5)
+        row = np.float32(self.shape[0] - 0.5) - xy[..., 1] * np.float32(1 / MAP_RESOLUTION)
         out = cv2.remap(self.albedo, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                         borderValue=GRASS).astype(np.float32)
         noise = cv2.remap(self.noise, col % _NOISE_TILE, row % _NOISE_TILE, cv2.INTER_LINEAR,
