@@ -1,6 +1,9 @@
 """``dort train CONFIG``: train a detector (single process, or DDP under ``torchrun``)."""
 from __future__ import annotations
 
+import signal
+import sys
+
 
 def add_parser(subparsers) -> None:
     from dort_plugin.engine.launch import add_config_arguments
@@ -16,12 +19,13 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from dort_plugin.engine import dist
     from dort_plugin.engine.launch import load_config
-    from dort_plugin.engine.runner import Runner
+    from dort_plugin.engine.runner import Runner, TrainingInterrupted
 
     cfg = load_config(args)
     runner = Runner(cfg, work_dir=cfg.work_dir, seed=args.seed, resume=args.resume, device=args.device,
                     progress=not args.no_progress)
     main = dist.is_main_process()
+    resume_hint = f"continue with `dort train {args.config} --work-dir {runner.work_dir} --resume`"
     try:
         runner.train()
         # Every rank reaches the end before the group goes: a rank that tears gloo down while the
@@ -30,9 +34,13 @@ def run(args) -> int:
         dist.barrier()
     except KeyboardInterrupt:
         if main:
-            print(f"\ninterrupted: checkpoint saved to {runner.work_dir / 'latest.pth'}; "
-                  f"continue with `dort train {args.config} --work-dir {runner.work_dir} --resume`")
+            print(f"\ninterrupted: checkpoint saved to {runner.work_dir / 'latest.pth'}; {resume_hint}")
         return 130
+    except TrainingInterrupted as stop:
+        if main:
+            print(f"interrupted by {signal.Signals(stop.signum).name} at iteration {runner.iter}: "
+                  f"checkpoint saved to {stop.checkpoint}; {resume_hint}", file=sys.stderr)
+        return 128 + stop.signum  # as a shell reports a process killed by that signal
     finally:
         dist.cleanup()
     if main:

@@ -1,8 +1,13 @@
-"""Atomic checkpoints that load with ``torch.load(weights_only=True)``.
+"""Atomic checkpoints that load with ``torch.load(weights_only=True)``, their retention and resume.
 
 A checkpoint is written to a temporary file in the target folder and renamed over the target, so
 an interrupted write never leaves a truncated file. Everything stored is a tensor or a plain Python
 value (the RNG states are converted), which keeps the safe loader usable.
+
+A work dir holds ``epoch_N.pth`` / ``iter_N.pth`` (at most ``max_keep_ckpts`` of them, the
+newest) and ``latest.pth``. Resuming a work dir takes the newest checkpoint that loads and holds
+everything a resume needs (:data:`RESUME_KEYS`), so a run killed while writing ``latest.pth``
+resumes from the ``iter_N.pth`` written just before.
 """
 from __future__ import annotations
 
@@ -12,7 +17,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dort_plugin.utils.io import atomic_open
+from dort_plugin.utils.io import atomic_open, remove_stale_temporaries
+
+RESUME_KEYS = ("meta", "state_dict", "optimizer", "rng")
+LATEST = "latest.pth"
+_NUMBERED = ("epoch_*.pth", "iter_*.pth")
 
 
 def atomic_torch_save(obj, path) -> Path:
@@ -31,6 +40,79 @@ def load_checkpoint(path, map_location="cpu") -> dict:
         return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # a corrupt or foreign file: say which one
         raise RuntimeError(f"cannot load checkpoint {path}: {e}") from e
+
+
+def check_resume_state(state, path) -> None:
+    """Raise a ValueError naming ``path`` when ``state`` lacks what an exact resume needs."""
+    if not isinstance(state, dict):
+        raise ValueError(f"resume {path}: not a training checkpoint (a {type(state).__name__}, not a dict)")
+    missing = [key for key in RESUME_KEYS if key not in state]
+    if missing:
+        raise ValueError(
+            f"resume {path}: not a training checkpoint, it lacks {', '.join(map(repr, missing))} "
+            "(a weights-only file?); start from its weights with --cfg-options load_from=PATH instead")
+    meta_missing = [k for k in ("epoch", "iter", "iter_in_epoch") if k not in state["meta"]]
+    if meta_missing:
+        raise ValueError(f"resume {path}: field 'meta' lacks {', '.join(map(repr, meta_missing))}")
+
+
+def numbered_checkpoints(work_dir) -> list:
+    """``epoch_N.pth`` and ``iter_N.pth`` of ``work_dir``, oldest first (by modification time)."""
+    paths = [p for pattern in _NUMBERED for p in Path(work_dir).glob(pattern) if p.is_file()]
+    return sorted(paths, key=lambda p: (p.stat().st_mtime_ns, p.name))
+
+
+def find_resume_checkpoint(work_dir, map_location="cpu") -> tuple:
+    """The newest checkpoint of ``work_dir`` that loads and can be resumed from.
+
+    ``latest.pth`` is normally the newest; when a kill interrupted its write, or it is missing or
+    unreadable, the newest valid ``iter_N.pth`` / ``epoch_N.pth`` is taken instead.
+
+    Returns:
+        ``(path, state, skipped)``: ``skipped`` lists ``"path: reason"`` of newer unusable files.
+
+    Raises:
+        FileNotFoundError: no usable checkpoint in ``work_dir``.
+    """
+    work_dir = Path(work_dir)
+    candidates = numbered_checkpoints(work_dir)
+    latest = work_dir / LATEST
+    if latest.is_file():  # on a tie latest.pth wins: it is written right after its twin
+        candidates.append(latest)
+        candidates.sort(key=lambda p: (p.stat().st_mtime_ns, p == latest))
+    skipped = []
+    for path in reversed(candidates):
+        try:
+            state = load_checkpoint(path, map_location=map_location)
+            check_resume_state(state, path)
+        except (RuntimeError, ValueError) as err:
+            skipped.append(f"{path.name}: {err}")
+            continue
+        return path, state, skipped
+    reasons = f" ({'; '.join(skipped)})" if skipped else ""
+    raise FileNotFoundError(f"resume: no checkpoint to resume from in {work_dir}{reasons}")
+
+
+def prune_checkpoints(work_dir, max_keep: int) -> list:
+    """Delete all but the ``max_keep`` newest numbered checkpoints (``latest.pth`` stays).
+
+    Args:
+        max_keep: how many to keep; ``-1`` (or any value < 1) keeps them all.
+
+    Returns:
+        The deleted paths.
+    """
+    if max_keep < 1:
+        return []
+    old = numbered_checkpoints(work_dir)[:-max_keep]
+    for path in old:
+        path.unlink(missing_ok=True)
+    return old
+
+
+def remove_stale_checkpoint_temporaries(work_dir) -> list:
+    """Remove the temporaries that a killed checkpoint write left in ``work_dir``."""
+    return remove_stale_temporaries(work_dir, "*.pth")
 
 
 def get_rng_states() -> dict:

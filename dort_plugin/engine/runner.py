@@ -9,16 +9,20 @@ Config keys read here::
                          clip_grad=dict(max_norm=35, norm_type=2), amp=False)
     param_scheduler = [dict(type='MultiStepLR', milestones=[18, 22], gamma=0.1), ...]
     train_cfg = dict(max_epochs=24, val_interval=1, max_iters=None, max_minutes=None)
-    default_hooks = dict(checkpoint=dict(interval=1, interval_iters=0), logger=dict(interval=10))
+    default_hooks = dict(checkpoint=dict(interval=1, interval_iters=0, max_keep_ckpts=-1),
+                         logger=dict(interval=10))
     custom_hooks = [dict(type=...)]
     val_evaluator / test_evaluator = dict(type='NuScenesMetric', ...)
     load_from = None
 
 Checkpoints (``epoch_N.pth``, ``iter_N.pth``, ``latest.pth``) are written atomically and hold the
 model, optimiser, AMP scaler, counters and RNG states; with the per-sample data seeding of
-:mod:`dort_plugin.engine.seeding` a resumed run reproduces the uninterrupted one exactly. A
+:mod:`dort_plugin.engine.seeding` a resumed run reproduces the uninterrupted one exactly.
+``max_keep_ckpts`` (``-1``: all) bounds how many ``epoch_N`` / ``iter_N`` files are kept. A
 ``KeyboardInterrupt`` or ``SIGTERM`` during training writes a checkpoint of the last finished
-iteration before the run stops, so no work is lost.
+iteration before the run stops, so no work is lost; ``train()`` then raises (``KeyboardInterrupt``
+or :class:`TrainingInterrupted`) so that no caller mistakes the stop for the end of training.
+Number-typed entries are checked as they are read (:mod:`dort_plugin.engine.cfg_values`).
 """
 from __future__ import annotations
 
@@ -34,12 +38,29 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from dort_plugin.registry import DATASETS, HOOKS, METRICS, MODELS
+from registry import ConfigError
 from . import dist
 from . import ema  # noqa: F401  (registers EMAHook)
-from .checkpoint import atomic_torch_save, get_rng_states, load_checkpoint, set_rng_states
+from .cfg_values import config_float, config_int, config_section
+from .checkpoint import (atomic_torch_save, check_resume_state, find_resume_checkpoint, get_rng_states,
+                         load_checkpoint, prune_checkpoints, remove_stale_checkpoint_temporaries,
+                         set_rng_states)
 from .optim import LRSchedule, build_optimizer
 from .samplers import SkipSampler, build_sampler
 from .seeding import SeededDataset, set_random_seed
+
+
+class TrainingInterrupted(Exception):
+    """Training stopped by a signal (``SIGTERM``) after saving a checkpoint to resume from.
+
+    Attributes:
+        signum: the signal's number.
+        checkpoint: the checkpoint written at the stop (``None`` on processes other than the main one).
+    """
+
+    def __init__(self, signum: int, checkpoint):
+        self.signum, self.checkpoint = signum, checkpoint
+        super().__init__(f"training interrupted by {signal.Signals(signum).name}; checkpoint {checkpoint}")
 
 
 def move_to_device(data, device):
@@ -88,11 +109,18 @@ class Runner:
         self.epoch = 0
         self.iter = 0
         self.iter_in_epoch = 0
-        self._stop_requested = False
+        self._stop_signal = None  # the signal that asked training to stop
+        self._stop_checkpoint = None
+        self._max_keep_ckpts = -1
 
     # ------------------------------------------------------------------ building
     def build_dataloader(self, dl_cfg: dict, train: bool) -> DataLoader:
+        where = "train_dataloader" if train else "test/val dataloader"
+        if not hasattr(dl_cfg, "keys"):
+            raise ConfigError(f"config key {where} must be a dict, got {dl_cfg!r}")
         dl_cfg = dict(dl_cfg)
+        batch_size = config_int(dl_cfg, "batch_size", where, default=1, minimum=1)
+        num_workers = config_int(dl_cfg, "num_workers", where, default=0, minimum=0)
         dataset = DATASETS.build(dl_cfg["dataset"])
         if train:
             dataset = SeededDataset(dataset, self.seed)
@@ -105,8 +133,8 @@ class Runner:
         # The loader's own generator: creating an iterator must not draw from the global torch RNG,
         # or a resumed run's model randomness (dropout) would shift by one draw.
         generator = torch.Generator().manual_seed(self.seed)
-        return DataLoader(dataset, batch_size=dl_cfg.get("batch_size", 1), sampler=SkipSampler(sampler),
-                          num_workers=dl_cfg.get("num_workers", 0), collate_fn=collate_fn,
+        return DataLoader(dataset, batch_size=batch_size, sampler=SkipSampler(sampler),
+                          num_workers=num_workers, collate_fn=collate_fn,
                           generator=generator, pin_memory=self.device.type == "cuda")
 
     def _wrapped_model(self):
@@ -122,11 +150,34 @@ class Runner:
 
     # ------------------------------------------------------------------ checkpoints
     def load_weights(self, path, strict: bool = False) -> None:
+        """Load model weights from a checkpoint (its ``state_dict``, or the whole file).
+
+        Args:
+            path: the checkpoint.
+            strict: every key must match (names and shapes); else the matching keys are loaded,
+                a warning gives the counts, and a file with no matching key is an error.
+        """
         state = load_checkpoint(path)
-        state = state.get("state_dict", state)
-        missing, unexpected = self.model.load_state_dict(state, strict=strict)
-        if dist.is_main_process() and (missing or unexpected):
-            print(f"load_from {path}: {len(missing)} missing keys, {len(unexpected)} unexpected keys")
+        state = state.get("state_dict", state) if isinstance(state, dict) else state
+        if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+            raise ValueError(f"load_from {path}: not a checkpoint of model weights "
+                             "(expected a dict of tensors, or one under 'state_dict')")
+        if strict:
+            self.model.load_state_dict(state, strict=True)
+            return
+        own = self.model.state_dict()
+        matching = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+        reshaped = [k for k in state if k in own and own[k].shape != state[k].shape]
+        if not matching:
+            raise ValueError(
+                f"load_from {path}: none of its {len(state)} keys matches the {len(own)} keys of the "
+                f"model {type(self.model).__name__} (a checkpoint of another model?)")
+        missing, unexpected = self.model.load_state_dict(matching, strict=False)
+        unexpected = [k for k in state if k not in own]
+        if dist.is_main_process() and (missing or unexpected or reshaped):
+            print(f"warning: load_from {path}: loaded {len(matching)} of the model's {len(own)} keys; "
+                  f"{len(missing) - len(reshaped)} missing, {len(unexpected)} unexpected, "
+                  f"{len(reshaped)} of another shape (e.g. {(reshaped or missing or unexpected)[0]})")
 
     def _checkpoint_state(self) -> dict:
         return {
@@ -145,10 +196,19 @@ class Runner:
         self.call_hooks("before_save_checkpoint", checkpoint=state)
         path = atomic_torch_save(state, self.work_dir / name)
         atomic_torch_save(state, self.work_dir / "latest.pth")
+        prune_checkpoints(self.work_dir, self._max_keep_ckpts)
         return path
 
     def _resume(self, path) -> None:
-        state = load_checkpoint(path, map_location=self.device)
+        """Restore the training state from ``path``, or (``True``) from the work dir's newest one."""
+        if path is True:
+            path, state, skipped = find_resume_checkpoint(self.work_dir, map_location=self.device)
+            if skipped and dist.is_main_process():
+                print(f"warning: resume: skipped newer unusable checkpoints ({'; '.join(skipped)}); "
+                      f"resuming from {path}")
+        else:
+            state = load_checkpoint(path, map_location=self.device)
+            check_resume_state(state, path)
         self.model.load_state_dict(state["state_dict"])
         self.optimizer.load_state_dict(state["optimizer"])
         if self.scaler is not None and state.get("scaler"):
@@ -177,17 +237,26 @@ class Runner:
 
     # ------------------------------------------------------------------ training
     def _request_stop(self, signum, frame):
-        self._stop_requested = True
+        self._stop_signal = signum
 
     def train(self) -> torch.nn.Module:
         cfg = self.cfg
-        train_cfg = dict(cfg.get("train_cfg", {}))
-        max_epochs = train_cfg.get("max_epochs", 1)
-        max_iters = train_cfg.get("max_iters")
-        max_minutes = train_cfg.get("max_minutes")
-        hooks_cfg = dict(cfg.get("default_hooks", {}))
-        ckpt_cfg = dict(hooks_cfg.get("checkpoint", {}))
-        log_interval = dict(hooks_cfg.get("logger", {})).get("interval", 10)
+        train_cfg = config_section(cfg, "train_cfg")
+        max_epochs = config_int(train_cfg, "max_epochs", "train_cfg", default=1, minimum=1)
+        max_iters = config_int(train_cfg, "max_iters", "train_cfg", default=None, minimum=1, allow_none=True)
+        max_minutes = config_float(train_cfg, "max_minutes", "train_cfg", default=None, minimum=0,
+                                   exclusive_minimum=True, allow_none=True)
+        val_interval = config_int(train_cfg, "val_interval", "train_cfg", default=0, minimum=0, allow_none=True)
+        hooks_cfg = config_section(cfg, "default_hooks")
+        ckpt_cfg = config_section(hooks_cfg, "checkpoint", "default_hooks")
+        where = "default_hooks.checkpoint"
+        ckpt_cfg["interval"] = config_int(ckpt_cfg, "interval", where, default=1, minimum=1)
+        ckpt_cfg["interval_iters"] = config_int(ckpt_cfg, "interval_iters", where, default=0, minimum=0)
+        self._max_keep_ckpts = config_int(ckpt_cfg, "max_keep_ckpts", where, default=-1, minimum=-1)
+        if self._max_keep_ckpts == 0:
+            raise ConfigError(f"config key {where}.max_keep_ckpts must be -1 (keep all) or at least 1, got 0")
+        log_interval = config_int(config_section(hooks_cfg, "logger", "default_hooks"), "interval",
+                                  "default_hooks.logger", default=10, minimum=1)
 
         loader = self.build_dataloader(cfg["train_dataloader"], train=True)
         iters_per_epoch = len(loader)
@@ -197,9 +266,10 @@ class Runner:
         clip = optim_cfg.get("clip_grad")
         amp = bool(optim_cfg.get("amp", False)) and self.device.type == "cuda"
         self.scaler = torch.amp.GradScaler("cuda") if amp else None
+        if dist.is_main_process():
+            remove_stale_checkpoint_temporaries(self.work_dir)  # left by a kill during a write
         if self.resume_from:
-            path = self.work_dir / "latest.pth" if self.resume_from is True else self.resume_from
-            self._resume(path)
+            self._resume(self.resume_from)
         if dist.is_main_process():
             self.work_dir.mkdir(parents=True, exist_ok=True)
             if hasattr(cfg, "dump"):
@@ -217,7 +287,6 @@ class Runner:
                     break
                 if (self.epoch % ckpt_cfg.get("interval", 1) == 0) or self.epoch == max_epochs:
                     self.save_checkpoint(f"epoch_{self.epoch}.pth")
-                val_interval = train_cfg.get("val_interval", 0)
                 if val_interval and self.epoch % val_interval == 0 and cfg.get("val_dataloader"):
                     metrics = self.test(cfg["val_dataloader"], cfg.get("val_evaluator"))
                     self._log({"event": "val", "epoch": self.epoch, "metrics": _scalars(metrics)})
@@ -229,6 +298,8 @@ class Runner:
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
+        if self._stop_signal is not None:
+            raise TrainingInterrupted(self._stop_signal, self._stop_checkpoint)
         self.call_hooks("after_run")
         return self.model
 
@@ -291,10 +362,10 @@ class Runner:
                 self.save_checkpoint(f"iter_{self.iter}.pth")
             over_budget = (max_iters and self.iter >= max_iters) or \
                 (max_minutes and (time.time() - start) / 60 >= max_minutes)
-            if self._stop_requested or over_budget:
+            if self._stop_signal is not None or over_budget:
                 bar.close()
-                self.save_checkpoint(f"iter_{self.iter}.pth")
-                reason = "signal" if self._stop_requested else "budget"
+                self._stop_checkpoint = self.save_checkpoint(f"iter_{self.iter}.pth")
+                reason = "signal" if self._stop_signal is not None else "budget"
                 self._log({"event": "stopped", "reason": reason, "epoch": self.epoch, "iter": self.iter})
                 return True
         bar.close()

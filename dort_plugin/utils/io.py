@@ -89,13 +89,16 @@ def stale_temporaries(path) -> list:
     return sorted(path.parent.glob(f".{path.name}.*{_TMP_SUFFIX}"))
 
 
-def remove_stale_temporaries(folder) -> list:
-    """Remove every atomic-write temporary in ``folder``; returns the removed paths.
+def remove_stale_temporaries(folder, pattern: str = "*") -> list:
+    """Remove the atomic-write temporaries of targets matching ``pattern`` in ``folder``.
 
-    Only call this where no other process writes into ``folder`` at the same time.
+    Only call this where no other process writes such a target at the same time.
+
+    Returns:
+        The removed paths.
     """
     removed = []
-    for tmp in sorted(Path(folder).glob(f".*{_TMP_SUFFIX}")):
+    for tmp in sorted(Path(folder).glob(f".{pattern}.*{_TMP_SUFFIX}")):
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
             removed.append(tmp)

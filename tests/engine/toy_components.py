@@ -62,3 +62,16 @@ class InterruptAtIter(Hook):
     def after_train_iter(self, runner, batch_idx, data_batch=None, outputs=None):
         if runner.iter == self.at:
             raise KeyboardInterrupt
+
+
+@HOOKS.register_module(force=True)
+class SignalAtIter(Hook):
+    """Sends this process ``signum`` (default SIGTERM) after iteration ``at`` (a scheduler's stop)."""
+
+    def __init__(self, at, signum=15):
+        self.at, self.signum = at, signum
+
+    def after_train_iter(self, runner, batch_idx, data_batch=None, outputs=None):
+        if runner.iter == self.at:
+            import os
+            os.kill(os.getpid(), self.signum)
