@@ -81,11 +81,13 @@ def load_info_cache(path) -> tuple:
     Raises:
         ValueError: the file is not an info cache of this format (message names the file).
     """
-    with open(path) as f:
+    with open(path, encoding="utf-8") as f:
         try:
             payload = json.load(f)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"info cache {path} is not valid JSON ({e})") from e
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"info cache {path} is not valid JSON ({e}); rewrite it with `dort create-infos`") from None
+        except RecursionError:
+            raise ValueError(f"info cache {path} is nested too deeply; rewrite it with `dort create-infos`") from None
     if not isinstance(payload, dict) or payload.get("metadata", {}).get("format") != FORMAT:
         raise ValueError(f"info cache {path}: not a dort info cache of format {FORMAT}; "
                          "rewrite it with `dort create-infos`")

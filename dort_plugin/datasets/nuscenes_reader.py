@@ -10,6 +10,11 @@ neighbouring annotations of the instance (a one-sided one at a track's end), tim
 samples' timestamps, NaN when the instance has a single annotation or the neighbours are more
 than 1.5 s apart (3 s for the centred difference). NaN velocities are kept in the boxes' ``vx,
 vy`` columns; the other columns are always finite.
+
+Values that are wrong rather than missing are rejected as they are read, naming the table file,
+the record, the field and the sample: a non-finite number, a zero quaternion (a rotation or pose
+that is no rotation), a camera intrinsic that is not ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with
+``fx, fy > 0`` (so always invertible), and an annotation size that is not positive.
 """
 from __future__ import annotations
 
@@ -27,6 +32,7 @@ TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrat
           "ego_pose", "scene", "sample", "sample_data", "sample_annotation")
 LIDAR = "LIDAR_TOP"
 MAX_VELOCITY_TIME_DIFF = 1.5  # seconds, the devkit's default for box_velocity
+MIN_QUATERNION_NORM = 1e-6  # below it the normalisation of a quaternion is meaningless
 
 
 class NuScenesDataError(ValueError):
@@ -69,10 +75,12 @@ class NuScenesReader:
         if not path.is_file():
             raise NuScenesDataError(f"missing nuScenes table {name!r}: {path} does not exist")
         try:
-            with open(path) as f:
+            with open(path, encoding="utf-8") as f:
                 records = json.load(f)
-        except json.JSONDecodeError as e:
-            raise NuScenesDataError(f"table {name!r}: {path} is not valid JSON ({e})") from e
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise NuScenesDataError(f"table {name!r}: {path} is not valid JSON ({e})") from None
+        except RecursionError:
+            raise NuScenesDataError(f"table {name!r}: {path} is nested too deeply to be a table") from None
         if not isinstance(records, list):
             raise NuScenesDataError(f"table {name!r}: {path} must hold a JSON list of records")
         index = {}
@@ -111,11 +119,39 @@ class NuScenesReader:
             array = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
             array = None
-        if array is None or array.shape != shape:
+        if array is None or array.shape != shape or _has_non_numbers(value):
             raise NuScenesDataError(
                 f"{self.table_file(table)}: {table} record {record['token']} field {key!r} is {value!r}, "
                 f"expected numbers of shape {shape} (sample {sample_token})")
+        if not np.isfinite(array).all():
+            self._invalid(record, key, table, sample_token, value, "is not finite")
         return array
+
+    def _invalid(self, record: dict, key: str, table: str, sample_token: str, value, problem: str):
+        raise NuScenesDataError(
+            f"{self.table_file(table)}: {table} record {record['token']} field {key!r} {problem}: "
+            f"{value!r} (sample {sample_token})")
+
+    def rotation(self, record: dict, key: str, table: str, sample_token: str) -> np.ndarray:
+        """A ``[w, x, y, z]`` quaternion field: finite and not (near) zero."""
+        q = self.vector(record, key, (4,), table, sample_token)
+        if np.linalg.norm(q) < MIN_QUATERNION_NORM:
+            self._invalid(record, key, table, sample_token, q.tolist(), "is a zero quaternion")
+        return q
+
+    def pose(self, record: dict, table: str, sample_token: str) -> np.ndarray:
+        """The 4x4 transform of a record's ``rotation`` and ``translation`` (a rigid motion)."""
+        return make_transform(self.rotation(record, "rotation", table, sample_token),
+                              self.vector(record, "translation", (3,), table, sample_token))
+
+    def intrinsic(self, record: dict, sample_token: str) -> np.ndarray:
+        """A camera's ``camera_intrinsic`` (3, 3): upper triangular, ``fx, fy > 0``, last row 0 0 1."""
+        k = self.vector(record, "camera_intrinsic", (3, 3), "calibrated_sensor", sample_token)
+        if not (k[0, 0] > 0 and k[1, 1] > 0 and k[1, 0] == 0 and (k[2] == (0, 0, 1)).all()):
+            self._invalid(record, "camera_intrinsic", "calibrated_sensor", sample_token, k.tolist(),
+                          "is not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 "
+                          "(singular or malformed)")
+        return k
 
     def sample_tokens(self, scene_names=None) -> list:
         """Key-frame sample tokens, in scene-table order and by time within a scene.
@@ -201,8 +237,7 @@ class NuScenesReader:
 
     def _ego2global(self, sd: dict, sample_token: str) -> np.ndarray:
         pose = self.get("ego_pose", self.field(sd, "ego_pose_token", "sample_data", sample_token), sample_token)
-        return make_transform(self.vector(pose, "rotation", (4,), "ego_pose", sample_token),
-                              self.vector(pose, "translation", (3,), "ego_pose", sample_token))
+        return self.pose(pose, "ego_pose", sample_token)
 
     def _sensor_data(self, sd: dict, sample_token: str) -> dict:
         """Path, timestamp, token and sensor2ego of a sample_data record (its file must exist)."""
@@ -214,15 +249,14 @@ class NuScenesReader:
         return {
             "path": path,
             "timestamp": self.field(sd, "timestamp", "sample_data", sample_token),
-            "sensor2ego": make_transform(self.vector(calib, "rotation", (4,), "calibrated_sensor", sample_token),
-                                         self.vector(calib, "translation", (3,), "calibrated_sensor", sample_token)),
+            "sensor2ego": self.pose(calib, "calibrated_sensor", sample_token),
             "sample_data_token": sd["token"],
         }
 
     def _camera(self, sd: dict, global2ref: np.ndarray, sample_token: str) -> dict:
         cam = self._sensor_data(sd, sample_token)
         calib = self.get("calibrated_sensor", sd["calibrated_sensor_token"], sample_token)
-        intrinsic = self.vector(calib, "camera_intrinsic", (3, 3), "calibrated_sensor", sample_token)
+        intrinsic = self.intrinsic(calib, sample_token)
         ego2global = self._ego2global(sd, sample_token)
         cam.update(
             width=self.field(sd, "width", "sample_data", sample_token),
@@ -245,9 +279,12 @@ class NuScenesReader:
             name = CATEGORY_TO_CLASS.get(self.field(category, "name", "category", sample_token))
             if name is None:
                 continue
-            translation, (w, l, h), rotation = (
-                self.vector(ann, key, shape, "sample_annotation", sample_token)
-                for key, shape in (("translation", (3,)), ("size", (3,)), ("rotation", (4,))))
+            translation = self.vector(ann, "translation", (3,), "sample_annotation", sample_token)
+            w, l, h = size = self.vector(ann, "size", (3,), "sample_annotation", sample_token)
+            if not (size > 0).all():
+                self._invalid(ann, "size", "sample_annotation", sample_token, size.tolist(),
+                              "must be positive [w, l, h]")
+            rotation = self.rotation(ann, "rotation", "sample_annotation", sample_token)
             lidar_pts, radar_pts, visibility_token = self.fields(
                 ann, ("num_lidar_pts", "num_radar_pts", "visibility_token"), "sample_annotation", sample_token)
             rows.append([*translation, l, w, h, quaternion_yaw(rotation), 0.0, 0.0])
@@ -321,3 +358,10 @@ class NuScenesReader:
         sample = self.get("sample", self.field(ann, "sample_token", "sample_annotation", sample_token),
                           sample_token)
         return self.field(sample, "timestamp", "sample", sample_token)
+
+
+def _has_non_numbers(value) -> bool:
+    """Whether a JSON value holds strings or booleans where numbers belong (numpy would convert them)."""
+    if isinstance(value, (list, tuple)):
+        return any(_has_non_numbers(v) for v in value)
+    return isinstance(value, (bool, str)) or value is None

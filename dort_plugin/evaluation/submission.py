@@ -36,6 +36,9 @@ from dort_plugin.structures.transforms import invert_transform
 from dort_plugin.utils.io import atomic_write_json
 
 MAX_BOXES_PER_SAMPLE = 500
+# Bounds of a plausible box (metres, m/s): beyond them the geometry overflows downstream (drawing,
+# projection) long before it could mean anything; the bounds are far above any real dataset's.
+MAX_ABS_VALUE = {"translation": 1e6, "size": 1e3, "velocity": 1e3}
 MOVING_SPEED = 0.2  # m/s, mmdet3d's attribute rule
 _VEHICLES = ("car", "construction_vehicle", "bus", "truck", "trailer")
 _CYCLES = ("bicycle", "motorcycle")
@@ -243,10 +246,14 @@ def write_submission(path, submission: dict) -> Path:
 def read_submission(path) -> dict:
     """Load a submission JSON, checking its top-level layout."""
     try:
-        with open(path) as f:
+        with open(path, encoding="utf-8") as f:
             data = json.load(f)
     except (OSError, json.JSONDecodeError) as err:
         raise SubmissionError(f"{path}: cannot read the result file: {err}") from err
+    except UnicodeDecodeError as err:
+        raise SubmissionError(f"{path}: not a JSON text file (byte {err.start} is not UTF-8)") from None
+    except RecursionError:
+        raise SubmissionError(f"{path}: the JSON is nested too deeply to be a result file") from None
     if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
         raise SubmissionError(f"{path}: field 'results' must be a dict of sample_token -> boxes")
     if not isinstance(data.get("meta"), dict):
@@ -265,12 +272,15 @@ def _vector(record, field, n, where) -> list:
     value = record.get(field)
     if not isinstance(value, (list, tuple)) or len(value) != n:
         raise SubmissionError(f"{where}: field '{field}' must be a list of {n} numbers, got {value!r}")
-    try:
-        value = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise SubmissionError(f"{where}: field '{field}' must hold numbers, got {value!r}") from None
+    # Strings and booleans are refused, not converted: they mean a broken writer.
+    if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+        raise SubmissionError(f"{where}: field '{field}' must hold numbers, got {value!r}")
+    value = [float(v) for v in value]
     if not all(math.isfinite(v) for v in value):
         raise SubmissionError(f"{where}: field '{field}' is not finite: {value}")
+    bound = MAX_ABS_VALUE.get(field)
+    if bound is not None and max(abs(v) for v in value) > bound:
+        raise SubmissionError(f"{where}: field '{field}' is out of range (|value| > {bound:g}): {value}")
     return value
 
 

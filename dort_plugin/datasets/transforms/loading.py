@@ -30,6 +30,34 @@ def resolve_path(results: dict, path: str, data_root: str | None) -> str:
     return os.path.join(root, path)
 
 
+_JPEG_START, _JPEG_END = b"\xff\xd8", b"\xff\xd9"
+_PNG_START, _PNG_END = b"\x89PNG", b"IEND"
+_TAIL = 1024  # bytes searched for the end marker (encoders may pad after it)
+
+
+def read_image(path: str, what: str) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 BGR; a missing, unreadable or truncated file is an error.
+
+    libjpeg decodes a JPEG cut short into a grey-filled image with only an unnamed warning, so
+    JPEG and PNG files must end with their end marker (in their last kilobyte).
+
+    Args:
+        path: the image file.
+        what: what the image is, for the message (e.g. ``"image of CAM_FRONT for sample 'abc'"``).
+    """
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as e:
+        raise FileNotFoundError(f"{path}: {what} is missing or unreadable ({e.strerror})") from e
+    head, tail = data[:8].tobytes(), data[-_TAIL:].tobytes()
+    if (head.startswith(_JPEG_START) and _JPEG_END not in tail) or (head.startswith(_PNG_START) and _PNG_END not in tail):
+        raise ValueError(f"{path}: {what} is truncated (no end-of-image marker; {len(data)} bytes)")
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if len(data) else None
+    if img is None:
+        raise ValueError(f"{path}: {what} is not a decodable image ({len(data)} bytes)")
+    return img
+
+
 def info_field(info: dict, *keys):
     """``info[k0][k1]...``; a missing key raises a KeyError naming the dotted field and the sample."""
     value = info
@@ -62,11 +90,7 @@ class LoadMultiViewImages:
 
     def _read(self, results: dict, info: dict, cam: str) -> np.ndarray:
         path = resolve_path(results, info_field(info, "cams", cam, "path"), self.data_root)
-        img = cv2.imread(path, cv2.IMREAD_COLOR)
-        if img is None:
-            raise FileNotFoundError(f"{path}: image of {cam} for sample {info.get('token')!r} is missing "
-                                    "or unreadable")
-        return img
+        return read_image(path, f"image of {cam} for sample {info.get('token')!r}")
 
     def __call__(self, results: dict) -> dict:
         frames = results["frames"]
