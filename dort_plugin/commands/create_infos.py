@@ -1,10 +1,8 @@
 """``dort create-infos``: read a nuScenes version's tables once and write the JSON info cache."""
 from __future__ import annotations
 
-import sys
-
 from dort_plugin.datasets.info_cache import default_info_file, save_info_cache, table_signature
-from dort_plugin.datasets.nuscenes_reader import TABLES, NuScenesDataError, NuScenesReader
+from dort_plugin.datasets.nuscenes_reader import TABLES, NuScenesReader
 
 
 def add_parser(subparsers) -> None:
@@ -36,11 +34,7 @@ def create_infos(root, version: str, out=None, skip_missing: bool = False) -> tu
 
 
 def run(args) -> int:
-    try:
-        out, infos, skipped = create_infos(args.root, args.version, args.out, args.skip_missing)
-    except NuScenesDataError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    out, infos, skipped = create_infos(args.root, args.version, args.out, args.skip_missing)
     print(f"wrote {len(infos)} sample infos to {out}")
     if skipped:
         print(f"skipped {len(skipped)} samples with missing input, e.g. {skipped[0]['reason']}")

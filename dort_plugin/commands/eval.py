@@ -7,11 +7,10 @@ dataset's own (``<root>/<version>/splits.json`` when it defines it, else the off
 """
 from __future__ import annotations
 
-import sys
 import tempfile
 
 from dort_plugin.evaluation.detection import format_detection_summary
-from dort_plugin.evaluation.submission import SubmissionError, load_submission
+from dort_plugin.evaluation.submission import load_submission
 from dort_plugin.evaluation.tracking import format_tracking_summary
 from dort_plugin.utils.io import atomic_write_json
 
@@ -67,14 +66,10 @@ def run(args) -> int:
     if args.official:
         summary = _official(args, split)
     else:
-        try:
-            infos = load_split_infos(args.root, args.version, split)
-            tokens = [info["token"] for info in infos]
-            pred, meta = load_submission(args.results, tokens, tracking=args.tracking)
-            racks = bike_racks_from_tables(args.root, args.version, tokens)
-        except (SubmissionError, ValueError, OSError) as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 1
+        infos = load_split_infos(args.root, args.version, split)
+        tokens = [info["token"] for info in infos]
+        pred, meta = load_submission(args.results, tokens, tracking=args.tracking)
+        racks = bike_racks_from_tables(args.root, args.version, tokens)
         if args.tracking:
             summary = evaluate_tracking_table(pred, infos, meta, args.interpolation, racks)
             print(format_tracking_summary(summary))

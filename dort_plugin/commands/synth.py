@@ -25,13 +25,9 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from dort_plugin.datasets.synthetic import generate_synthetic_dataset
 
-    try:
-        root = generate_synthetic_dataset(
-            args.out, num_scenes=args.scenes, samples_per_scene=args.samples_per_scene, seed=args.seed,
-            image_size=(args.width, args.height), version=args.version, sweeps=args.sweeps,
-            progress=not args.quiet, val_fraction=args.val_fraction, sync_cameras=args.sync_cameras)
-    except ValueError as err:
-        print(f"dort synth: error: {err}")
-        return 1
+    root = generate_synthetic_dataset(
+        args.out, num_scenes=args.scenes, samples_per_scene=args.samples_per_scene, seed=args.seed,
+        image_size=(args.width, args.height), version=args.version, sweeps=args.sweeps,
+        progress=not args.quiet, val_fraction=args.val_fraction, sync_cameras=args.sync_cameras)
     print(f"wrote {args.scenes} scenes x {args.samples_per_scene} samples ({args.version}) to {root}")
     return 0

@@ -7,8 +7,6 @@ result JSON is written.
 """
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
 
@@ -59,18 +57,14 @@ def track_results(infos, table, tracker_cfg=None) -> dict:
 def run(args) -> int:
     from dort_plugin.commands.eval import default_split
     from dort_plugin.evaluation.gt import load_split_infos
-    from dort_plugin.evaluation.submission import SubmissionError, load_submission, write_submission
+    from dort_plugin.evaluation.submission import load_submission, write_submission
     tracker_cfg = None
     if args.config:
         from registry import Config
         tracker_cfg = dict(Config.fromfile(args.config).get("tracker", {}))
-    try:
-        infos = load_split_infos(args.root, args.version, args.split or default_split(args.version))
-        table, _ = load_submission(args.results, [info["token"] for info in infos])
-        submission = track_results(infos, table, tracker_cfg)
-    except (SubmissionError, ValueError, KeyError, OSError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
+    infos = load_split_infos(args.root, args.version, args.split or default_split(args.version))
+    table, _ = load_submission(args.results, [info["token"] for info in infos])
+    submission = track_results(infos, table, tracker_cfg)
     write_submission(args.out, submission)
     num_boxes = sum(len(v) for v in submission["results"].values())
     num_tracks = len({r["tracking_id"] for v in submission["results"].values() for r in v})
