@@ -25,9 +25,19 @@ _NUMBERED = ("epoch_*.pth", "iter_*.pth")
 
 
 def atomic_torch_save(obj, path) -> Path:
-    """``torch.save`` to ``path`` through a temporary file, fsync and ``os.replace``."""
-    with atomic_open(path, "wb") as f:
-        torch.save(obj, f)
+    """``torch.save`` to ``path`` through a temporary file, fsync and ``os.replace``.
+
+    Raises:
+        OSError: the write failed (a full disk, a size limit); ``path`` is left as it was.
+    """
+    try:
+        with atomic_open(path, "wb") as f:
+            torch.save(obj, f)
+    except RuntimeError as err:  # torch.save wraps a failed write in a RuntimeError
+        cause = err.__context__
+        if isinstance(cause, OSError):
+            raise OSError(cause.errno, f"cannot write checkpoint {path}: {cause.strerror}") from err
+        raise
     return Path(path)
 
 
