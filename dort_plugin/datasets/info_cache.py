@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dort_plugin.utils.io import atomic_write_json
+
 FORMAT = 1
 _MATRICES = ("ego2global", "sensor2ego", "intrinsic", "cam2ref")
 _INT_ARRAYS = ("labels", "num_lidar_pts", "num_radar_pts")
@@ -62,12 +64,12 @@ def _from_json(info: dict) -> dict:
 
 
 def save_info_cache(path, infos: list, metadata: dict) -> None:
-    """Write infos and their metadata (see the module doc) as strict JSON."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write infos and their metadata (see the module doc) as strict JSON.
+
+    The write is atomic: a full disk or a killed process leaves the previous cache intact.
+    """
     payload = {"metadata": dict(metadata, format=FORMAT), "infos": [_to_json(info) for info in infos]}
-    with open(path, "w") as f:
-        json.dump(payload, f, allow_nan=False, separators=(",", ":"))
+    atomic_write_json(path, payload, allow_nan=False, separators=(",", ":"))
 
 
 def load_info_cache(path) -> tuple:
@@ -79,11 +81,13 @@ def load_info_cache(path) -> tuple:
     Raises:
         ValueError: the file is not an info cache of this format (message names the file).
     """
-    with open(path) as f:
+    with open(path, encoding="utf-8") as f:
         try:
             payload = json.load(f)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"info cache {path} is not valid JSON ({e})") from e
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ValueError(f"info cache {path} is not valid JSON ({e}); rewrite it with `dort create-infos`") from None
+        except RecursionError:
+            raise ValueError(f"info cache {path} is nested too deeply; rewrite it with `dort create-infos`") from None
     if not isinstance(payload, dict) or payload.get("metadata", {}).get("format") != FORMAT:
         raise ValueError(f"info cache {path}: not a dort info cache of format {FORMAT}; "
                          "rewrite it with `dort create-infos`")
