@@ -8,10 +8,12 @@ from typing import Any, Iterator, Optional
 from .config_dict import ConfigDict
 from .config_loader import (CUSTOM_IMPORTS_KEY, LoadOptions, load_file, load_text,
                             merge_custom_imports, split_imports)
-from .errors import ConfigError
+from .errors import ConfigError, ConfigImportError, ConfigKeyError, ConfigTypeError
 from .formats import dump_json, dump_yaml
 from .merge import merge_into, set_by_dotted_keys
 from .pretty import format_config
+
+RESERVED_KEYS = ("filename", "text", "pretty_text", "env_variables")  # Config's own attributes
 
 
 class Config:
@@ -20,49 +22,69 @@ class Config:
     ``cfg.model.backbone.depth``, ``cfg['model']``, ``'model' in cfg``, iteration over keys and
     ``cfg == {...}`` all act on the content. See :mod:`registry.config_loader` for the file
     semantics (``_base_``, ``{{_base_.x}}``, ``_delete_``, predefined and environment variables,
-    ``custom_imports``).
+    ``custom_imports``) and :mod:`registry.new_format` for new-format files (``read_base()``, lazy
+    imports). The constructor and ``fromfile`` take mmengine's arguments in mmengine's order.
 
     Args:
         cfg_dict: the content (a mapping); None for an empty config.
+        cfg_text: the source text; by default the text of ``filename`` if that file exists.
         filename: the file it was read from, if any.
-        text: the source text, if any.
+        env_variables: the environment variables substituted while reading it.
+        format_python_code: accepted for mmengine compatibility; ``pretty_text`` is always
+            formatted by :mod:`registry.pretty` (no yapf).
 
     Raises:
-        ConfigError: ``cfg_dict`` is not a mapping (every error of this class is a ConfigError).
+        ConfigTypeError: ``cfg_dict`` is not a mapping.
+        ConfigKeyError: ``cfg_dict`` has a key reserved for an attribute of Config
+            (``filename``, ``text``, ``pretty_text``, ``env_variables``).
     """
 
-    def __init__(self, cfg_dict: Optional[dict] = None, filename: Optional[str] = None,
-                 text: Optional[str] = None):
+    def __init__(self, cfg_dict: Optional[dict] = None, cfg_text: Optional[str] = None,
+                 filename: Optional[str] = None, env_variables: Optional[dict] = None,
+                 format_python_code: bool = True):
         if cfg_dict is None:
             cfg_dict = {}
         if not isinstance(cfg_dict, dict):
-            raise ConfigError(f"a Config is made from a dict, got {type(cfg_dict).__name__}")
+            raise ConfigTypeError(f"a Config is made from a dict, got {type(cfg_dict).__name__}")
+        reserved = [key for key in RESERVED_KEYS if key in cfg_dict]
+        if reserved:
+            raise ConfigKeyError(f"{filename or '<config>'}: {reserved[0]!r} is reserved for an "
+                                 f"attribute of Config (reserved: {', '.join(RESERVED_KEYS)}); "
+                                 f"rename the key")
+        filename = None if filename is None else str(filename)
+        if cfg_text is None and filename is not None and os.path.isfile(filename):
+            with open(filename, encoding="utf-8") as f:
+                cfg_text = f.read()
         object.__setattr__(self, "_cfg_dict", ConfigDict(cfg_dict))
-        object.__setattr__(self, "_filename", None if filename is None else str(filename))
-        object.__setattr__(self, "_text", text or "")
+        object.__setattr__(self, "_filename", filename)
+        object.__setattr__(self, "_text", cfg_text or "")
+        object.__setattr__(self, "_env_variables", dict(env_variables or {}))
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def fromfile(cls, filename, import_custom_modules: bool = True,
-                 use_predefined_variables: bool = True,
-                 use_environment_variables: bool = True) -> "Config":
+    def fromfile(cls, filename, use_predefined_variables: bool = True,
+                 import_custom_modules: bool = True, use_environment_variables: bool = True,
+                 lazy_import: Optional[bool] = None, format_python_code: bool = True) -> "Config":
         """Reads a ``.py``, ``.yaml``/``.yml`` or ``.json`` config with its bases.
 
         Args:
             filename: path of the config file.
-            import_custom_modules: import the modules listed in ``custom_imports``.
             use_predefined_variables: substitute ``{{fileDirname}}`` and friends.
+            import_custom_modules: import the modules listed in ``custom_imports``.
             use_environment_variables: substitute ``{{$NAME:default}}``.
+            lazy_import: read a ``.py`` file as new-format (True) or classic (False); None decides
+                from the file (:func:`registry.new_format.is_new_format`).
+            format_python_code: accepted for mmengine compatibility (see the class).
 
         Raises:
             ConfigError: the file or one of its bases is missing or invalid, or a custom import
                 failed (the message shows the original exception, which is chained).
         """
-        options = LoadOptions(use_predefined_variables, use_environment_variables)
+        options = LoadOptions(use_predefined_variables, use_environment_variables, lazy_import)
         content = load_file(filename, options)
         with open(os.path.expanduser(str(filename)), encoding="utf-8") as f:
             text = f.read()
-        cfg = cls(content, filename=str(filename), text=text)
+        cfg = cls(content, cfg_text=text, filename=str(filename), env_variables=options.env_variables)
         if import_custom_modules:
             cfg.import_custom_modules()
         return cfg
@@ -74,7 +96,9 @@ class Config:
         ``_base_`` paths are relative to the current directory, and the predefined variables
         describe a file named ``<string>`` there.
         """
-        cfg = cls(load_text(text, file_format), text=text)
+        options = LoadOptions()
+        content = load_text(text, file_format, options)
+        cfg = cls(content, cfg_text=text, env_variables=options.env_variables)
         if import_custom_modules:
             cfg.import_custom_modules()
         return cfg
@@ -83,8 +107,9 @@ class Config:
         """Imports the modules named in ``custom_imports`` (so that they register components).
 
         Raises:
-            ConfigError: an import failed and ``allow_failed_imports`` is not set; the message
-                carries the real exception, which is also chained. With it set, a warning.
+            ConfigImportError: an import raised an ImportError and ``allow_failed_imports`` is
+                not set (with it set, a warning); ConfigError: an import raised anything else
+                (never tolerated, as in mmengine). The real exception is chained.
         """
         spec = self._cfg_dict.get(CUSTOM_IMPORTS_KEY)
         if not spec:
@@ -96,8 +121,10 @@ class Config:
             except Exception as e:
                 message = (f"{self._where()}: custom_imports: importing {module!r} failed with "
                            f"{type(e).__name__}: {e}")
-                if not allow_failed:
+                if not isinstance(e, ImportError):
                     raise ConfigError(message) from e
+                if not allow_failed:
+                    raise ConfigImportError(message) from e
                 warnings.warn(message + " (skipped: allow_failed_imports=True)", stacklevel=2)
 
     def _where(self) -> str:
@@ -113,6 +140,11 @@ class Config:
     def text(self) -> str:
         """The source text of the config file (without its bases)."""
         return self._text
+
+    @property
+    def env_variables(self) -> dict:
+        """``{name: value}`` of the environment variables substituted while reading the file."""
+        return dict(self._env_variables)
 
     def to_dict(self) -> dict:
         """The content as plain dicts, lists and tuples (a deep copy)."""
@@ -208,10 +240,13 @@ class Config:
     __hash__ = None
 
     def __copy__(self) -> "Config":
-        return Config(self._cfg_dict.copy(), self._filename, self._text)
+        return Config(self._cfg_dict.copy(), self._text, self._filename, self._env_variables)
+
+    copy = __copy__  # a Config, as mmengine's (not the ConfigDict of the content)
 
     def __deepcopy__(self, memo) -> "Config":
-        return Config(copy.deepcopy(self._cfg_dict, memo), self._filename, self._text)
+        return Config(copy.deepcopy(self._cfg_dict, memo), self._text, self._filename,
+                      self._env_variables)
 
     def __repr__(self) -> str:
         return f"Config(filename={self._filename!r}): {dict(self._cfg_dict)!r}"

@@ -45,6 +45,20 @@ class ConfigDict(dict):
         for key, value in dict(*args, **kwargs).items():
             self[key] = value
 
+    def merge(self, other: dict) -> None:
+        """Merges ``other`` into this dict in place, as a child config merges into its base.
+
+        Dict values merge recursively (``_delete_=True`` replaces instead), anything else
+        replaces; mmengine's ``ConfigDict.merge``, used by new-format configs.
+
+        Raises:
+            ConfigError: a dict meets a non-dict value (see :func:`registry.merge.merge_into`).
+        """
+        from .merge import merge_into  # merge imports this module
+        merged = merge_into(other, self)
+        dict.clear(self)
+        self.update(merged)
+
     def copy(self) -> "ConfigDict":
         return ConfigDict(self)
 
@@ -78,7 +92,13 @@ def to_config_dict(value: Any) -> Any:
 
 
 def to_plain(value: Any) -> Any:
-    """``value`` with every dict turned into a plain ``dict`` (a deep copy of the containers)."""
+    """``value`` with every dict turned into a plain ``dict`` (a deep copy of the containers).
+
+    A ``str`` subclass (the :class:`~registry.lazy_import.LazyImport` of a new-format config)
+    becomes a plain ``str``.
+    """
+    if isinstance(value, str):
+        return str(value)
     if isinstance(value, dict):
         return {k: to_plain(v) for k, v in value.items()}
     if isinstance(value, list):

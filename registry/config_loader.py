@@ -6,14 +6,22 @@ Semantics follow mmengine's, so a ``.py`` config loads the same with ``mmengine.
    ``{{fileBasename}}``, ``{{fileBasenameNoExtension}}``, ``{{fileExtname}}``; environment
    variables ``{{$NAME:default}}`` (the raw text of the value, so ``{{'$N:80'}}`` gives an int in a
    .py file); ``{{_base_.a.b}}`` becomes a placeholder replaced by the base's value after parsing.
-2. ``_base_`` (a path or a list, relative to the file) is loaded recursively; two bases defining
-   the same key is an error, as is an inheritance cycle (the message prints the chain of files).
+2. ``_base_`` (a path or a list, relative to the file, or ``'pkg::path'`` inside an installed
+   package, see :mod:`registry.packages`) is loaded recursively; two bases defining the same key
+   is an error, as is an inheritance cycle (the message prints the chain of files). The
+   outermost dicts with a ``type`` of a ``'pkg::path'`` base get ``_scope_='pkg'``, as in mmengine.
 3. A ``.py`` file is executed with ``_base_`` bound to the merged bases, so it can read and modify
    ``_base_.x``; its global names (except modules, functions and ``__dunder__`` names) are the
    config.
 4. The file's keys are merged into the bases (:func:`registry.merge.merge_into`), except that
    ``custom_imports`` is merged across inheritance (imports are concatenated) instead of
-   replaced.
+   replaced. A file's ``_deprecation_`` key is removed with a ``DeprecationWarning`` (its
+   ``expected`` and ``reference`` entries are quoted).
+
+A new-format ``.py`` file (``with read_base():``, lazy imports) is loaded by
+:mod:`registry.new_format` instead; it cannot be the base of a classic file, nor the reverse.
+Errors are ConfigErrors that are also instances of the class mmengine raises for the
+same case (see :mod:`registry.errors`).
 """
 import ast
 import copy
@@ -21,15 +29,20 @@ import os
 import re
 import types
 import uuid
+import warnings
 from typing import Any, Dict, List, Optional, Tuple
 
 from .config_dict import ConfigDict, to_config_dict
-from .errors import ConfigError
+from .errors import (ConfigError, ConfigFileNotFoundError, ConfigKeyError, ConfigParsingError)
 from .formats import load_json, load_yaml
+from .limits import check_size
 from .merge import DELETE_KEY, merge_into, strip_delete
+from .new_format import is_new_format, load_new_format, parse_text
+from .packages import scoped_config_file
 
 BASE_KEY = "_base_"
 CUSTOM_IMPORTS_KEY = "custom_imports"
+DEPRECATION_KEY = "_deprecation_"
 EXTENSIONS = (".py", ".yaml", ".yml", ".json")
 _PREDEFINED = re.compile(r"\{\{\s*(fileDirname|fileBasenameNoExtension|fileBasename|fileExtname)\s*\}\}")
 _ENV = re.compile(r"\{\{['\"]?\s*\$(\w+)\s*:\s*(\S*?)\s*['\"]?\}\}")
@@ -37,11 +50,25 @@ _BASE_REF = re.compile(r"\{\{\s*" + BASE_KEY + r"\.([\w.]+)\s*\}\}")
 
 
 class LoadOptions:
-    """Which text substitutions apply (both on by default, as in mmengine)."""
+    """How a file is read, and what the reading found.
 
-    def __init__(self, predefined_variables: bool = True, environment_variables: bool = True):
+    Args:
+        predefined_variables: substitute ``{{fileDirname}}`` and friends.
+        environment_variables: substitute ``{{$NAME:default}}``.
+        lazy_import: True reads a ``.py`` file as new-format, False as classic, None decides from
+            its content (:func:`registry.new_format.is_new_format`).
+
+    Attributes:
+        env_variables: ``{name: value}`` of the environment variables substituted (filled while
+            loading, as mmengine's ``Config.env_variables``).
+    """
+
+    def __init__(self, predefined_variables: bool = True, environment_variables: bool = True,
+                 lazy_import: Optional[bool] = None):
         self.predefined_variables = predefined_variables
         self.environment_variables = environment_variables
+        self.lazy_import = lazy_import
+        self.env_variables: Dict[str, str] = {}
 
 
 def load_file(filename: str, options: Optional[LoadOptions] = None) -> ConfigDict:
@@ -53,7 +80,7 @@ def load_file(filename: str, options: Optional[LoadOptions] = None) -> ConfigDic
     """
     path = os.path.abspath(os.path.expanduser(str(filename)))
     if not os.path.isfile(path):
-        raise ConfigError(f"config file not found: {filename}")
+        raise ConfigFileNotFoundError(f"config file not found: {filename}")
     return _load(path, options or LoadOptions(), chain=())
 
 
@@ -87,10 +114,18 @@ def _load(path: str, options: LoadOptions, chain: Tuple[str, ...]) -> ConfigDict
 
 def _parse(text: str, ext: str, filename: str, options: LoadOptions, chain: Tuple[str, ...]) -> ConfigDict:
     """Substitutes, loads the bases, evaluates the file and merges it into the bases."""
+    if ext == ".py" and options.lazy_import is not False:
+        tree = _new_format_tree(text, filename, options)
+        if tree is not None:
+            if chain:
+                raise ConfigParsingError(
+                    f"{chain[-1]}: its base {filename} is a new-format config (read_base(), lazy "
+                    f"imports); the two config formats cannot be mixed in one chain")
+            return load_new_format(filename, tree)
     if options.predefined_variables:
         text = _substitute_predefined(text, filename)
     if options.environment_variables:
-        text = _substitute_env(text, filename)
+        text = _substitute_env(text, filename, options.env_variables)
     text, references = _placeholder_base_refs(text)
     if ext == ".py":
         tree = _parse_python(text, filename)
@@ -102,7 +137,30 @@ def _parse(text: str, ext: str, filename: str, options: LoadOptions, chain: Tupl
     if ext == ".py":
         data = _execute_python(tree, filename, base)
     data = _substitute_base_refs(data, references, base, filename)
-    return _merge_file_into_bases(data, base, filename)
+    merged = _merge_file_into_bases(data, base, filename)
+    if DEPRECATION_KEY in merged:
+        _warn_deprecated(merged.pop(DEPRECATION_KEY), filename)
+    return merged
+
+
+def _new_format_tree(text: str, filename: str, options: LoadOptions) -> Optional[ast.Module]:
+    """The parsed file if it is to be read as new-format, else None."""
+    if options.lazy_import:
+        return parse_text(text, filename)
+    try:
+        tree = ast.parse(text, filename=filename)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return None  # not plain Python yet ({{$VAR}}...): a classic config, reported there
+    return tree if is_new_format(tree) else None
+
+
+def _warn_deprecated(info: Any, filename: str) -> None:
+    message = f"The config file {filename} will be deprecated in the future."
+    if isinstance(info, dict) and "expected" in info:
+        message += f" Please use {info['expected']} instead."
+    if isinstance(info, dict) and "reference" in info:
+        message += f" More information can be found at {info['reference']}"
+    warnings.warn(message, DeprecationWarning, stacklevel=2)
 
 
 def _substitute_predefined(text: str, filename: str) -> str:
@@ -113,13 +171,14 @@ def _substitute_predefined(text: str, filename: str) -> str:
     return _PREDEFINED.sub(lambda m: values[m.group(1)].replace("\\", "/"), text)
 
 
-def _substitute_env(text: str, filename: str) -> str:
+def _substitute_env(text: str, filename: str, found: Dict[str, str]) -> str:
     def value(match: re.Match) -> str:
         name, default = match.groups()
         result = os.environ.get(name, default)
         if not result:
-            raise ConfigError(f"{filename}: environment variable {name!r} is not set and "
-                              f"{match.group(0)} gives no default")
+            raise ConfigKeyError(f"{filename}: environment variable {name!r} is not set and "
+                                 f"{match.group(0)} gives no default")
+        found[name] = result
         return result
     return _ENV.sub(value, text)
 
@@ -137,10 +196,7 @@ def _placeholder_base_refs(text: str) -> Tuple[str, Dict[str, str]]:
 
 
 def _parse_python(text: str, filename: str) -> ast.Module:
-    try:
-        return ast.parse(text, filename=filename)
-    except SyntaxError as e:
-        raise ConfigError(f"{filename}:{e.lineno}: syntax error in the config: {e.msg}") from e
+    return parse_text(text, filename)
 
 
 def _python_base_files(tree: ast.Module, filename: str) -> Any:
@@ -178,23 +234,40 @@ def _load_bases(base_files: Any, filename: str, options: LoadOptions, chain: Tup
     base = ConfigDict()
     defined_by: Dict[str, str] = {}
     for relative in base_files:
+        scope = None
         if "::" in relative:
-            raise ConfigError(f"{filename}: package-scoped bases ({relative!r}) are not supported; "
-                              f"use a path relative to the file")
-        path = os.path.normpath(os.path.join(os.path.dirname(filename), os.path.expanduser(relative)))
+            path, scope = scoped_config_file(relative, filename)
+        else:
+            path = os.path.normpath(os.path.join(os.path.dirname(filename), os.path.expanduser(relative)))
         if not os.path.isfile(path):
-            raise ConfigError(f"{filename}: base config {relative!r} not found (looked for {path})")
+            raise ConfigFileNotFoundError(f"{filename}: base config {relative!r} not found "
+                                          f"(looked for {path})")
         content = _load(path, options, chain)
+        if scope is not None:
+            content = ConfigDict({k: _add_scope(v, scope) for k, v in content.items()})
         for key, value in content.items():
             if key == CUSTOM_IMPORTS_KEY:
                 base[key] = merge_custom_imports(value, base.get(key), path)
             elif key in base:
-                raise ConfigError(f"{filename}: key {key!r} is defined by two of its bases: "
-                                  f"{defined_by[key]} and {path}")
+                raise ConfigKeyError(f"{filename}: key {key!r} is defined by two of its bases: "
+                                     f"{defined_by[key]} and {path}")
             else:
                 base[key] = value
             defined_by[key] = path
     return base
+
+
+def _add_scope(value: Any, scope: str) -> Any:
+    """``value`` with ``_scope_=scope`` in its outermost dicts that have a ``type`` (mmengine)."""
+    if isinstance(value, dict):
+        if "type" in value:
+            return value if value.get("_scope_") is not None else ConfigDict(value, _scope_=scope)
+        return ConfigDict({k: _add_scope(v, scope) for k, v in value.items()})
+    if isinstance(value, list):
+        return [_add_scope(v, scope) for v in value]
+    if type(value) is tuple:
+        return tuple(_add_scope(v, scope) for v in value)
+    return value
 
 
 def _execute_python(tree: ast.Module, filename: str, base: ConfigDict) -> dict:
@@ -203,11 +276,15 @@ def _execute_python(tree: ast.Module, filename: str, base: ConfigDict) -> dict:
     namespace: Dict[str, Any] = {BASE_KEY: base}
     try:
         exec(compile(tree, filename, "exec"), namespace)  # noqa: S102 - configs are code, as in mmengine
+    except RecursionError:
+        raise ConfigError(f"{filename}: the config is nested too deeply to run") from None
     except Exception as e:
         raise ConfigError(f"{filename}: running the config raised {type(e).__name__}: {e}") from e
-    return {key: value for key, value in namespace.items()
-            if key != BASE_KEY and not key.startswith("__")
-            and not isinstance(value, (types.ModuleType, types.FunctionType))}
+    values = {key: value for key, value in namespace.items()
+              if key != BASE_KEY and not key.startswith("__")
+              and not isinstance(value, (types.ModuleType, types.FunctionType))}
+    check_size(values, filename)
+    return values
 
 
 def _substitute_base_refs(value: Any, references: Dict[str, str], base: ConfigDict, filename: str) -> Any:
@@ -232,7 +309,7 @@ def _lookup(base: ConfigDict, dotted: str, filename: str) -> Any:
             node = node[int(part)]
         else:
             where = ".".join([BASE_KEY, *dotted.split(".")[:i]])
-            raise ConfigError(f"{filename}: {{{{{BASE_KEY}.{dotted}}}}}: {where} has no key {part!r}")
+            raise ConfigKeyError(f"{filename}: {{{{{BASE_KEY}.{dotted}}}}}: {where} has no key {part!r}")
     return to_config_dict(copy.deepcopy(node))
 
 

@@ -1,4 +1,11 @@
-"""Reading and writing YAML and JSON config data (safe loaders only; tuples survive YAML)."""
+"""Reading and writing YAML and JSON config data (safe loaders only; tuples survive YAML).
+
+YAML tuples are written with PyYAML's standard tag ``!!python/tuple [a, b]``, which mmengine's
+loader reads; the safe loader here reads that one python tag (and no other, so a config cannot
+construct arbitrary objects) as well as the ``!tuple`` of older dumps. JSON has no tuples and only
+string keys: tuples are written as lists, and a dict with a non-string key is refused (mmengine's
+dump would silently turn ``{1: 'a'}`` into ``{"1": "a"}``; YAML and .py keep such keys).
+"""
 import json
 import math
 from typing import Any
@@ -7,40 +14,59 @@ import yaml
 
 from .config_dict import to_plain
 from .errors import ConfigError
+from .limits import check_size
 
-_TUPLE_TAG = "!tuple"
+_TUPLE_TAG = "tag:yaml.org,2002:python/tuple"  # '!!python/tuple', PyYAML's and mmengine's
+_OLD_TUPLE_TAG = "!tuple"  # written by earlier versions of this package
 
 
 class _Loader(yaml.SafeLoader):
-    """The safe loader, plus ``!tuple [a, b]`` for tuples (which plain YAML cannot express)."""
+    """The safe loader, plus the tuple tags (tuples, which plain YAML cannot express)."""
 
 
 class _Dumper(yaml.SafeDumper):
-    """The safe dumper, writing tuples as ``!tuple [a, b]``."""
+    """The safe dumper, writing tuples as ``!!python/tuple [a, b]``."""
 
 
-_Loader.add_constructor(_TUPLE_TAG, lambda loader, node: tuple(loader.construct_sequence(node, deep=True)))
+def _construct_tuple(loader, node):
+    return tuple(loader.construct_sequence(node, deep=True))
+
+
+_Loader.add_constructor(_TUPLE_TAG, _construct_tuple)
+_Loader.add_constructor(_OLD_TUPLE_TAG, _construct_tuple)
 _Dumper.add_representer(tuple, lambda dumper, data: dumper.represent_sequence(_TUPLE_TAG, data))
 
 
 def load_yaml(text: str, filename: str) -> Any:
-    """Parses YAML ``text`` (from ``filename``, named in errors) with the safe loader."""
+    """Parses YAML ``text`` (from ``filename``, named in errors) with the safe loader.
+
+    Raises:
+        ConfigError: invalid YAML, or data too deep or too large (:func:`registry.limits.check_size`).
+    """
     try:
-        return yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader subclass
+        data = yaml.load(text, Loader=_Loader)  # _Loader is a SafeLoader subclass
     except yaml.YAMLError as e:
         raise ConfigError(f"{filename}: invalid YAML: {e}") from e
+    except RecursionError:
+        raise ConfigError(f"{filename}: the YAML is nested too deeply to parse") from None
+    check_size(data, filename)
+    return data
 
 
 def load_json(text: str, filename: str) -> Any:
-    """Parses JSON ``text`` (from ``filename``, named in errors)."""
+    """Parses JSON ``text`` (from ``filename``, named in errors); bounded like :func:`load_yaml`."""
     try:
-        return json.loads(text)
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise ConfigError(f"{filename}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from e
+    except RecursionError:
+        raise ConfigError(f"{filename}: the JSON is nested too deeply to parse") from None
+    check_size(data, filename)
+    return data
 
 
 def dump_yaml(data: dict) -> str:
-    """YAML text of ``data`` (tuples tagged ``!tuple``)."""
+    """YAML text of ``data`` (tuples tagged ``!!python/tuple``)."""
     try:
         return yaml.dump(to_plain(data), Dumper=_Dumper, sort_keys=False, allow_unicode=True)
     except yaml.YAMLError as e:
@@ -59,7 +85,8 @@ def _check_json(value: Any, path: str) -> None:
         for key, item in value.items():
             where = f"{path}.{key}" if path else str(key)
             if not isinstance(key, str):
-                raise ConfigError(f"{where}: JSON keys must be strings, got {key!r}")
+                raise ConfigError(f"{where}: JSON keys must be strings, got {key!r} (mmengine would "
+                                  f"write it as {str(key)!r}); dump as .py or .yaml to keep it")
             _check_json(item, where)
     elif isinstance(value, (list, tuple)):
         for i, item in enumerate(value):

@@ -3,7 +3,7 @@ import re
 from typing import Any
 
 from .config_dict import ConfigDict, to_config_dict
-from .errors import ConfigError
+from .errors import ConfigError, ConfigTypeError
 
 DELETE_KEY = "_delete_"
 _INDEX = re.compile(r"-?\d+")
@@ -24,7 +24,7 @@ def merge_into(child: dict, base: Any, allow_list_keys: bool = False, path: str 
         path: dotted path of ``base`` in the whole config, for messages.
 
     Raises:
-        ConfigError: a dict meets a non-dict base value, an index is out of range, or
+        ConfigError: a dict meets a non-dict base value (a :class:`ConfigTypeError`), an index is out of range, or
             ``_delete_`` is not a bool.
     """
     if isinstance(base, (list, tuple)):
@@ -70,7 +70,7 @@ def _merge_into_sequence(child: dict, base, allow_list_keys: bool, path: str):
 
 
 def _dict_over_value(where: str, base_value: Any) -> ConfigError:
-    return ConfigError(f"{where}: is a dict in the child config but a {type(base_value).__name__} "
+    return ConfigTypeError(f"{where}: is a dict in the child config but a {type(base_value).__name__} "
                        f"({base_value!r}) in the base; set {DELETE_KEY}=True in it to replace the "
                        f"base value")
 

@@ -6,6 +6,7 @@ import sys
 from typing import Any, Callable, Dict, Iterable, Iterator, Optional, Tuple
 
 from .errors import DuplicateRegistrationError, RegistryError, UnknownTypeError
+from .lazy_import import import_object
 
 
 def _caller_site(depth: int) -> str:
@@ -41,7 +42,8 @@ class Registry:
 
     Args:
         name: what the registry holds, e.g. ``'model'`` (used in messages).
-        parent: a parent registry; look-ups that miss here continue in the parent, and
+        parent: a parent registry (of this class: to put components into mmengine's registries,
+            use ``dort_plugin.mmengine``); look-ups that miss here continue in the parent, and
             ``get('scope.Name')`` reaches any registry of the tree by its scope.
         scope: the scope of this registry; defaults to the top-level package that created it.
         locations: module names imported on the first look-up, so that their components register
@@ -51,6 +53,11 @@ class Registry:
 
     def __init__(self, name: str, parent: Optional["Registry"] = None, scope: Optional[str] = None,
                  locations: Iterable[str] = ()):
+        if parent is not None and not isinstance(parent, Registry):
+            raise TypeError(f"the parent of the {name!r} registry must be a registry.Registry, got "
+                            f"{_qualname(type(parent))}; an mmengine Registry cannot be a parent "
+                            f"(import dort_plugin.mmengine to register the components into "
+                            f"mmengine's registries instead)")
         self.name = name
         self.parent = parent
         self.scope = scope if scope is not None else _infer_scope(1)
@@ -120,14 +127,19 @@ class Registry:
         """Returns the class registered as ``key`` (``'Name'`` or ``'scope.Name'``), or None.
 
         An unscoped name is searched here, then in the parents; a scoped one in the registry of
-        that scope anywhere in the tree (this registry first).
+        that scope anywhere in the tree (this registry first). A dotted name found in no registry
+        is imported as an object path (``'collections.OrderedDict'``, the ``type`` of a
+        new-format config), as mmengine does; a module that exists but fails to import raises.
         """
         self.import_locations()
         scope, _, short = key.rpartition(".")
-        if scope:
-            target = self._find_scope(scope)
-            return target._get_local_or_parent(short) if target is not None else None
-        return self._get_local_or_parent(key)
+        if not scope:
+            return self._get_local_or_parent(key)
+        target = self._find_scope(scope)
+        found = target._get_local_or_parent(short) if target is not None else None
+        if found is None:
+            found = import_object(key)
+        return found if callable(found) else None
 
     def _get_local_or_parent(self, key: str) -> Optional[Any]:
         self.import_locations()
