@@ -317,7 +317,10 @@ def _merge_file_into_bases(data: dict, base: ConfigDict, filename: str) -> Confi
     data = dict(data)
     data.pop(BASE_KEY, None)
     imports = data.pop(CUSTOM_IMPORTS_KEY, None)
-    merged = merge_into(data, base)
+    try:
+        merged = merge_into(data, base)
+    except ConfigError as e:  # name the file; keep the class (a TypeError for mmengine's callers)
+        raise type(e)(f"{filename}: {e}") from None
     if imports is not None:
         merged[CUSTOM_IMPORTS_KEY] = merge_custom_imports(imports, base.get(CUSTOM_IMPORTS_KEY), filename)
     return ConfigDict({k: v for k, v in merged.items() if not (isinstance(k, str) and k.startswith("__"))})

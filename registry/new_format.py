@@ -38,7 +38,7 @@ import sys
 import types
 from typing import Any, Dict, Set, Tuple
 
-from .config_dict import ConfigDict, to_config_dict
+from .config_dict import ConfigDict, to_config_dict, to_plain
 from .errors import (ConfigError, ConfigFileNotFoundError, ConfigKeyError, ConfigParsingError,
                      ConfigSyntaxError)
 from .lazy_import import LazyProxy, resolve_proxies
@@ -109,7 +109,8 @@ def _run(path: str, tree: ast.Module, chain: Tuple[str, ...]) -> Tuple[Dict[str,
     values = {k: v for k, v in namespace.items()
               if not k.startswith("__") and not isinstance(v, (types.ModuleType, types.FunctionType))}
     check_size(values, path)
-    return {k: to_config_dict(v) for k, v in values.items()}, imported
+    # fresh containers (as mmengine's): a dict a base shares between two names is two dicts here
+    return {k: to_config_dict(to_plain(v)) for k, v in values.items()}, imported
 
 
 def _import_base(statement: ast.stmt, path: str, namespace: Dict[str, Any],
