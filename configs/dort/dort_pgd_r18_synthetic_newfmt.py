@@ -1,0 +1,33 @@
+# New-format twin of ./dort_pgd_r18_synthetic.py: DORT on PGD proposals, with its own
+# LSSViewTransformer lifting PGD's image features (PGD has no frustum).
+from mmengine.config import read_base
+
+from dort_plugin.models.detectors import DORT
+from dort_plugin.models.refine_heads import RecurrentRefineHead
+from dort_plugin.models.view_transformers import LSSViewTransformer
+
+with read_base():
+    from ..pgd.pgd_r18_synthetic_newfmt import *
+    from ._base_.refinement import *  # roi_extractor, refine_head, noisy_gt
+
+num_frames = 2
+model = dict(
+    type=DORT,
+    proposal_detector=model,
+    view_transformer=dict(type=LSSViewTransformer, in_channels=96, mid_channels=64,
+                          context_channels=32, dbound=(2.0, 42.0, 1.0), stride=16,
+                          num_depth_blocks=1, with_aspp=False),
+    roi_extractor=roi_extractor,
+    refine_head=dict(type=RecurrentRefineHead, block_channels=(64, 64, 64, 16, 16, 16),
+                     mlp_channels=(64, 32, 16), fusion='softmax_neg_sigma'),
+    num_iters=3,
+    freeze_proposal_detector=True,
+    proposal_source='both',
+    noisy_gt=noisy_gt,
+    max_proposals=50,
+    match_distance=2.0,
+    depth_loss_weight=3.0,
+    proposal_checkpoint=None)
+train_dataloader.dataset.num_frames = num_frames
+val_dataloader.dataset.num_frames = num_frames
+test_dataloader = val_dataloader
