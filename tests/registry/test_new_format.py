@@ -107,3 +107,17 @@ def test_lazy_import_flag_forces_a_format(tmp_path):
     path = write(tmp_path, "c.py", "import math\nfrom math import tau\nx = math.pi\n")
     assert Config.fromfile(path).to_dict() == dict(x=pytest.approx(3.14159265), tau=pytest.approx(6.2831853))
     assert Config.fromfile(path, lazy_import=True).to_dict() == dict(x=pytest.approx(3.14159265))
+
+
+def test_loads_without_torch_or_mmengine_installed():
+    """The registry package needs neither: both are made unimportable in a fresh interpreter."""
+    import subprocess
+    code = ("import sys; sys.modules['torch'] = sys.modules['mmengine'] = None\n"
+            "from registry import Config, Registry\n"
+            f"cfg = Config.fromfile({str(FEATURES)!r})\n"
+            "assert cfg.model.neck.act.type == 'torch.nn.ReLU'\n"
+            "assert Registry('r', scope='s').get('torch.nn.ReLU') is None  # not installed here\n"
+            "Config.fromstring(cfg.pretty_text, '.py')\n")
+    result = subprocess.run([sys.executable, "-c", code], timeout=60, capture_output=True, text=True,
+                            cwd=str(Path(__file__).resolve().parents[2]))
+    assert result.returncode == 0, result.stderr
