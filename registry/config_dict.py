@@ -48,14 +48,12 @@ class ConfigDict(dict):
     def merge(self, other: dict) -> None:
         """Merges ``other`` into this dict in place, as a child config merges into its base.
 
-        Dict values merge recursively (``_delete_=True`` replaces instead), anything else
-        replaces; mmengine's ``ConfigDict.merge``, used by new-format configs.
-
-        Raises:
-            ConfigError: a dict meets a non-dict value (see :func:`registry.merge.merge_into`).
+        Dict values merge recursively (``_delete_=True`` replaces instead, at any level), anything
+        else replaces: mmengine's ``ConfigDict.merge``, used by new-format configs (see
+        :func:`registry.merge.merge_over`).
         """
-        from .merge import merge_into  # merge imports this module
-        merged = merge_into(other, self)
+        from .merge import merge_over  # merge imports this module
+        merged = merge_over(dict(other), self)
         dict.clear(self)
         self.update(merged)
 

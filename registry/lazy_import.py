@@ -59,9 +59,10 @@ class LazyProxy:
                           f"cannot be set in a config")
 
     def __call__(self, *args, **kwargs):
+        name = self._dotted.rsplit(".", 1)[-1]
         raise ConfigError(f"{self._location}: {self._dotted!r} is imported lazily and cannot be "
-                          f"called while the config loads; put it in a dict (type={self._dotted.rsplit('.', 1)[-1]}) "
-                          f"to be built later")
+                          f"called while the config loads; put it in a dict (type={name}) to be "
+                          f"built later")
 
     def __deepcopy__(self, memo) -> "LazyProxy":
         return self

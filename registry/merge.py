@@ -24,8 +24,8 @@ def merge_into(child: dict, base: Any, allow_list_keys: bool = False, path: str 
         path: dotted path of ``base`` in the whole config, for messages.
 
     Raises:
-        ConfigError: a dict meets a non-dict base value (a :class:`ConfigTypeError`), an index is out of range, or
-            ``_delete_`` is not a bool.
+        ConfigError: a dict meets a non-dict base value (a :class:`ConfigTypeError`), an index
+            is out of range, or ``_delete_`` is not a bool.
     """
     if isinstance(base, (list, tuple)):
         return _merge_into_sequence(child, base, allow_list_keys, path)
@@ -43,6 +43,24 @@ def merge_into(child: dict, base: Any, allow_list_keys: bool = False, path: str 
                 out[key] = strip_delete(value, where)
         else:
             out[key] = to_config_dict(value)
+    return out
+
+
+def merge_over(child: Any, base: Any) -> Any:
+    """``child`` merged over ``base`` the way mmengine's ``ConfigDict.merge`` does (copies).
+
+    Unlike :func:`merge_into` (the rule between config files), nothing is an error: a dict over a
+    non-dict simply replaces it, and ``_delete_=True`` also works at the top level (the result is
+    ``child`` alone). Keys keep the base's order, new keys follow.
+    """
+    if not isinstance(child, dict):
+        return to_config_dict(child)
+    child, delete = _pop_delete(child, "merge")
+    if delete or not isinstance(base, dict):
+        return strip_delete(child)
+    out = ConfigDict()
+    for key in [*base, *(k for k in child if k not in base)]:
+        out[key] = merge_over(child[key], base.get(key)) if key in child else base[key]
     return out
 
 

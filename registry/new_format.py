@@ -22,8 +22,10 @@ Semantics, as mmengine's:
   the file, ``..x`` one folder up, ``pkg.configs.x`` inside an installed package) and binds the
   names it imports (``*``: all of them); the base's values are placed before the file runs, so
   the file's own statements win whatever their position. There is no automatic merge: a file
-  changes a base value by assigning into it (``model.backbone.depth = 18``) or with
-  :meth:`ConfigDict.merge` (``model.merge(dict(...))``, ``_delete_`` honoured).
+  changes a base value by assigning into it (``model.backbone.depth = 18``), with
+  :meth:`ConfigDict.merge` (``model.merge(dict(...))``, ``_delete_`` honoured) or with
+  ``update``, which inside a new-format file merges nested dicts as mmengine's does (a loaded
+  config's ``update`` is ``dict.update``).
 * Every other import is lazy (:mod:`registry.lazy_import`): the name becomes its dotted path,
   resolved when a registry builds it. Only a plain ``import <standard library module>`` runs (so
   ``os.path.join`` works); ``from <stdlib> import x`` is lazy too, as mmengine does for imports it
@@ -32,7 +34,6 @@ Semantics, as mmengine's:
   functions and ``__dunder__`` names. No ``{{...}}`` substitution happens (the file is plain Python).
 """
 import ast
-import copy
 import os
 import sys
 import types
@@ -74,7 +75,7 @@ def load_new_format(path: str, tree: ast.Module) -> ConfigDict:
     """
     namespace, imported = _run(path, tree, chain=())
     content = {k: v for k, v in namespace.items() if k not in imported}
-    return ConfigDict(resolve_proxies(to_config_dict(content)))
+    return ConfigDict(resolve_proxies(to_config_dict(to_plain(content))))
 
 
 def _run(path: str, tree: ast.Module, chain: Tuple[str, ...]) -> Tuple[Dict[str, Any], Set[str]]:
@@ -110,7 +111,7 @@ def _run(path: str, tree: ast.Module, chain: Tuple[str, ...]) -> Tuple[Dict[str,
               if not k.startswith("__") and not isinstance(v, (types.ModuleType, types.FunctionType))}
     check_size(values, path)
     # fresh containers (as mmengine's): a dict a base shares between two names is two dicts here
-    return {k: to_config_dict(to_plain(v)) for k, v in values.items()}, imported
+    return {k: _updating(to_plain(v)) for k, v in values.items()}, imported
 
 
 def _import_base(statement: ast.stmt, path: str, namespace: Dict[str, Any],
@@ -129,9 +130,9 @@ def _import_base(statement: ast.stmt, path: str, namespace: Dict[str, Any],
     base_ns, base_imported = _run(base_path, parse(base_path), chain)
     for alias in statement.names:
         if alias.name == "*":
-            namespace.update(copy.deepcopy(base_ns))
+            namespace.update({k: _updating(to_plain(v)) for k, v in base_ns.items()})
         elif alias.name in base_ns:
-            namespace[alias.asname or alias.name] = copy.deepcopy(base_ns[alias.name])
+            namespace[alias.asname or alias.name] = _updating(to_plain(base_ns[alias.name]))
         else:
             raise ConfigKeyError(f"{where}: the base config {base_path} has no name {alias.name!r} "
                                  f"(it has: {', '.join(sorted(base_ns))})")
@@ -176,6 +177,34 @@ def parse_text(text: str, path: str) -> ast.Module:
         raise ConfigSyntaxError(f"{path}:{e.lineno}: syntax error in the config: {e.msg}") from e
     except (RecursionError, MemoryError):
         raise ConfigError(f"{path}: the config is nested too deeply to parse") from None
+
+
+class _UpdatingDict(ConfigDict):
+    """A base's dict while a new-format file runs: ``update`` merges nested dicts (mmengine's)."""
+
+    def __setitem__(self, key, value):
+        dict.__setitem__(self, key, _updating(value))
+
+    def update(self, *args, **kwargs) -> None:
+        for key, value in dict(*args, **kwargs).items():
+            if key in self and isinstance(self[key], dict) and isinstance(value, dict):
+                self[key].update(value)
+            else:
+                self[key] = value
+
+
+def _updating(value: Any) -> Any:
+    """``value`` with every dict made an :class:`_UpdatingDict`."""
+    if isinstance(value, dict) and not isinstance(value, _UpdatingDict):
+        out = _UpdatingDict()
+        for key, item in value.items():
+            out[key] = item
+        return out
+    if isinstance(value, list):
+        return [_updating(v) for v in value]
+    if type(value) is tuple:
+        return tuple(_updating(v) for v in value)
+    return value
 
 
 class _LazyImports(ast.NodeTransformer):

@@ -84,7 +84,8 @@ def test_package_scoped_bases(tmp_path, monkeypatch):
     with pytest.raises(ConfigModuleNotFoundError, match="d.py: package 'dort_i17_absent' is not installed"):
         Config.fromfile(missing_pkg)
     missing_file = write(tmp_path, "e.py", "_base_ = 'dort_i17_mim::_base_/nope.py'\n")
-    with pytest.raises(ConfigFileNotFoundError, match=r"e.py: base config 'dort_i17_mim::_base_/nope.py' not found"):
+    with pytest.raises(ConfigFileNotFoundError,
+                       match=r"e.py: base config 'dort_i17_mim::_base_/nope.py' not found"):
         Config.fromfile(missing_file)
 
 
