@@ -121,3 +121,15 @@ def test_loads_without_torch_or_mmengine_installed():
     result = subprocess.run([sys.executable, "-c", code], timeout=60, capture_output=True, text=True,
                             cwd=str(Path(__file__).resolve().parents[2]))
     assert result.returncode == 0, result.stderr
+
+
+def test_update_and_merge_of_base_dicts():
+    cfg = Config.fromfile(str(FEATURES.with_name("update_merge.py")))
+    assert cfg.optim_wrapper == dict(optimizer=dict(type="torch.optim.AdamW", lr=0.5, weight_decay=0.01),
+                                     clip_grad=dict(max_norm=10))
+    assert cfg.default_hooks == dict(timer=dict(interval=1))
+    assert cfg.model.backbone.depth == dict(value=34) and cfg.model.backbone.type == "ResNet"
+    loaded = Config(dict(a=dict(b=1, c=2)))
+    loaded.a.update(dict(b=5))  # outside a new-format file, update is dict.update
+    loaded.update(dict(a=dict(c=3)))
+    assert loaded.a == dict(c=3)
