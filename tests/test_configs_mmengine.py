@@ -7,7 +7,6 @@ mmengine, so there we only require mmengine's imports to be among ours. A ``_del
 a key that no base defines is dropped by us but kept by mmengine (which then passes it on as a
 constructor argument): such a config fails here, and the fix is to remove that ``_delete_``.
 """
-import os
 import textwrap
 import warnings
 from pathlib import Path

@@ -68,3 +68,17 @@ def _types(value):
     elif isinstance(value, (list, tuple)):
         for v in value:
             yield from _types(v)
+
+
+def test_twin_dataset_gives_the_same_samples(synthetic_root):
+    """The new-format pipeline (dotted transform types) yields the classic pipeline's samples."""
+    samples = []
+    for name in ("synthetic_newfmt.py", "synthetic.py"):
+        cfg = Config.fromfile(str(ROOT / "configs/_base_/datasets" / name)).val_dataloader.dataset
+        cfg.update(root=str(synthetic_root), info_file=None)
+        samples.append(DATASETS.build(cfg)[1])
+    new, classic = samples
+    assert new.keys() == classic.keys() and "img" in new
+    for key in new:
+        if isinstance(new[key], torch.Tensor):
+            assert torch.equal(new[key], classic[key]), key
