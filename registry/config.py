@@ -32,6 +32,7 @@ class Config:
         env_variables: the environment variables substituted while reading it.
         format_python_code: accepted for mmengine compatibility; ``pretty_text`` is always
             formatted by :mod:`registry.pretty` (no yapf).
+        text: the former name of ``cfg_text`` (keyword only), still accepted.
 
     Raises:
         ConfigTypeError: ``cfg_dict`` is not a mapping.
@@ -41,7 +42,8 @@ class Config:
 
     def __init__(self, cfg_dict: Optional[dict] = None, cfg_text: Optional[str] = None,
                  filename: Optional[str] = None, env_variables: Optional[dict] = None,
-                 format_python_code: bool = True):
+                 format_python_code: bool = True, *, text: Optional[str] = None):
+        cfg_text = text if cfg_text is None else cfg_text
         if cfg_dict is None:
             cfg_dict = {}
         if not isinstance(cfg_dict, dict):

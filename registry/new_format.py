@@ -16,8 +16,8 @@ their packages)::
 Semantics, as mmengine's:
 
 * A ``.py`` file is new-format when it has a ``with read_base():`` block, a relative import, or an
-  import of a module outside the standard library, and no ``_base_ =`` assignment (that makes it
-  a classic config). A chain cannot mix the two formats (:class:`ConfigParsingError`).
+  import of a module outside the standard library (``from mmengine import Config`` excepted, as
+  in mmengine), and no ``_base_ =`` assignment (that makes it a classic config). A chain cannot mix the two formats (:class:`ConfigParsingError`).
 * Each ``from <module> import ...`` inside ``read_base()`` loads that config file (``.x`` next to
   the file, ``..x`` one folder up, ``pkg.configs.x`` inside an installed package) and binds the
   names it imports (``*``: all of them); the base's values are placed before the file runs, so
@@ -59,6 +59,8 @@ def is_new_format(tree: ast.Module) -> bool:
             return False
         if isinstance(node, ast.With) and _is_read_base(node):
             return True
+        if isinstance(node, ast.ImportFrom) and _is_mmengine_config_class(node):
+            continue  # mmengine's own exception: a classic config may load another with it
         if isinstance(node, ast.ImportFrom) and (node.level or not _is_stdlib(node.module or "")):
             return True
         if isinstance(node, ast.Import) and any(not _is_stdlib(a.name) for a in node.names):
@@ -258,6 +260,10 @@ def _is_read_base(node: ast.With) -> bool:
 def _assigns_base(node: ast.AST) -> bool:
     return isinstance(node, ast.Assign) and any(
         isinstance(t, ast.Name) and t.id == BASE_KEY for t in node.targets)
+
+
+def _is_mmengine_config_class(node: ast.ImportFrom) -> bool:
+    return node.module == "mmengine" and [a.name for a in node.names] == ["Config"]
 
 
 def _is_stdlib(module: str) -> bool:

@@ -1,4 +1,4 @@
-"""Compares registry.Config with mmengine.Config on every .py config under the given folders.
+"""Compares registry.Config with mmengine.Config on every config file under the given folders.
 
 Not a test (it needs configs from elsewhere): ``python tests/registry/mmengine_parity.py DIR ...``
 prints, per folder, how many configs both load to the same content (strict about types: 1 != 1.0,
@@ -34,8 +34,9 @@ def yaml_crossover(path: Path) -> bool:
         Config.fromfile(str(path), import_custom_modules=False).dump(ours)
         mmengine.Config.fromfile(str(path), import_custom_modules=False).dump(theirs)
         try:
-            return (canonical(mmengine.Config.fromfile(ours).to_dict()) == expected and
-                    canonical(Config.fromfile(theirs).to_dict()) == expected)
+            return (canonical(mmengine.Config.fromfile(ours, import_custom_modules=False).to_dict())
+                    == expected and
+                    canonical(Config.fromfile(theirs, import_custom_modules=False).to_dict()) == expected)
         except Exception:  # noqa: BLE001
             return False
 
@@ -45,7 +46,8 @@ def compare(folder: Path, yaml_dumps: bool) -> dict:
     counts = dict(same=0, differ=0, both_refuse=0, only_mmengine_refuses=0, only_ours_refuses=0)
     if yaml_dumps:
         counts["yaml_crossover"] = 0
-    for path in sorted(folder.rglob("*.py")):
+    paths = sorted(p for p in folder.rglob("*") if p.suffix in (".py", ".yaml", ".yml", ".json"))
+    for path in paths:
         if path.name == "__init__.py":
             continue
         results = []
