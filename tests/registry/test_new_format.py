@@ -133,3 +133,17 @@ def test_update_and_merge_of_base_dicts():
     loaded.a.update(dict(b=5))  # outside a new-format file, update is dict.update
     loaded.update(dict(a=dict(c=3)))
     assert loaded.a == dict(c=3)
+
+
+@pytest.mark.parametrize("source, new", [
+    ("_base_ = 'a.py'\nfrom torch import nn\n", False),  # _base_ makes it classic
+    ("from mmengine import Config\nx = 1\n", False),  # mmengine's exception
+    ("import os\nfrom collections import OrderedDict\n", False),  # standard library only
+    ("from .a import x\n", True),
+    ("import torch.nn as nn\n", True),
+    ("from mmengine.config import read_base\nwith read_base():\n    from .a import *\n", True),
+])
+def test_format_detection(source, new):
+    import ast
+    from registry.new_format import is_new_format
+    assert is_new_format(ast.parse(source)) is new
