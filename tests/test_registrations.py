@@ -40,11 +40,19 @@ def _registered_names(call: ast.Call, decorated=None):
     return [decorated] if decorated else []
 
 
+def _project_registries_imported(tree) -> set:
+    """Names a module imported from ``dort_plugin.registry`` (the registries it registers into);
+    ``register_module`` on anything else (e.g. the mmengine bridge's registries) is not ours."""
+    return {alias.asname or alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+            and node.module == "dort_plugin.registry" for alias in node.names}
+
+
 def scan_registrations():
     """``[(registry attribute, name, 'file:line')]`` of every ``register_module`` in the package."""
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         tree = ast.parse(path.read_text(), filename=str(path))
+        ours = _project_registries_imported(tree)
         for node in ast.walk(tree):
             decorated = None
             calls = []
@@ -56,7 +64,7 @@ def scan_registrations():
             for call in calls:
                 func = call.func
                 if (isinstance(func, ast.Attribute) and func.attr == "register_module"
-                        and isinstance(func.value, ast.Name)):
+                        and isinstance(func.value, ast.Name) and func.value.id in ours):
                     site = f"{path.relative_to(PACKAGE.parent)}:{call.lineno}"
                     for name in _registered_names(call, decorated):
                         found.append((func.value.id, name, site))
@@ -102,8 +110,9 @@ def test_every_registered_name_is_listed_and_found_in_a_fresh_interpreter():
     ("@HOOKS.register_module(name='B')\nclass A: pass", [("HOOKS", "B")]),
     ("@HOOKS.register_module(['B', 'C'])\ndef f(): pass", [("HOOKS", "B"), ("HOOKS", "C")]),
     ("HOOKS.register_module(module=Hook)", [("HOOKS", "Hook")]),
+    ("other.register_module(module=Hook)", []),  # not a project registry
 ])
 def test_scan_reads_each_form(tmp_path, monkeypatch, source, expected):
-    (tmp_path / "m.py").write_text(source + "\n")
+    (tmp_path / "m.py").write_text("from dort_plugin.registry import HOOKS, MODELS\n" + source + "\n")
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", tmp_path)
     assert [(reg, name) for reg, name, _ in scan_registrations()] == expected

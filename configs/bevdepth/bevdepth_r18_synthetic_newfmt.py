@@ -27,11 +27,11 @@ model.merge(dict(
     bev_backbone=dict(in_channels=context_channels * num_frames, base_channels=32),
     bev_neck=dict(in_channels=(context_channels * num_frames, 32, 64, 128),
                   out_channels=(32, 32, 32, 32), upsample_strides=(1, 1, 2, 4)),
-    head=dict(in_channels=128,
-              bbox_coder=dict(pc_range=(xbound[0], ybound[0]), voxel_size=(xbound[2], ybound[2]),
-                              post_center_range=(-45.0, -45.0, -10.0, 45.0, 45.0, 10.0),
-                              score_threshold=0.02),
-              post_max_size=300),
+    bbox_head=dict(in_channels=128,
+                   bbox_coder=dict(pc_range=(xbound[0], ybound[0]), voxel_size=(xbound[2], ybound[2]),
+                                   post_center_range=(-45.0, -45.0, -10.0, 45.0, 45.0, 10.0),
+                                   score_threshold=0.02),
+                   post_max_size=300),
     depth_loss_weight=1.0))
 
 train_dataloader.merge(dict(batch_size=2, num_workers=1))

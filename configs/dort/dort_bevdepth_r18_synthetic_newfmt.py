@@ -4,7 +4,9 @@ from mmengine.config import read_base
 
 from dort_plugin.engine.ema import EMAHook
 from dort_plugin.models.detectors import DORT
+from dort_plugin.models.losses import LaplacianLoss
 from dort_plugin.models.refine_heads import RecurrentRefineHead
+from dort_plugin.models.task_utils import NearestCenterAssigner
 
 with read_base():
     from ..bevdepth.bevdepth_r18_2key_synthetic_newfmt import *
@@ -15,15 +17,16 @@ model = dict(
     proposal_detector=model,
     roi_extractor=roi_extractor,
     refine_head=dict(type=RecurrentRefineHead, block_channels=(32, 32), mlp_channels=(128, 64, 32),
-                     fusion='softmax_neg_sigma', loss_beta=1.0,
-                     loss_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2),
+                     fusion='softmax_neg_sigma',
+                     loss_refine=dict(type=LaplacianLoss, beta=1.0,
+                                      attribute_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
                      attribute_groups=((0, 1), (2, 3, 4, 5, 6, 7, 8))),
     num_iters=3,
     freeze_proposal_detector=True,
     proposal_source='detector',
     noisy_gt=noisy_gt,
     max_proposals=50,
-    match_distance=2.0,
+    assigner=dict(type=NearestCenterAssigner, max_distance=2.0),
     proposal_checkpoint=None)
 
 custom_hooks = [dict(type=EMAHook, momentum=0.02)]

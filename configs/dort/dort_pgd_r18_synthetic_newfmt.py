@@ -4,6 +4,7 @@ from mmengine.config import read_base
 
 from dort_plugin.models.detectors import DORT
 from dort_plugin.models.refine_heads import RecurrentRefineHead
+from dort_plugin.models.task_utils import NearestCenterAssigner
 from dort_plugin.models.view_transformers import LSSViewTransformer
 
 with read_base():
@@ -25,7 +26,7 @@ model = dict(
     proposal_source='both',
     noisy_gt=noisy_gt,
     max_proposals=50,
-    match_distance=2.0,
+    assigner=dict(type=NearestCenterAssigner, max_distance=2.0),
     depth_loss_weight=3.0,
     proposal_checkpoint=None)
 train_dataloader.dataset.num_frames = num_frames
