@@ -17,6 +17,7 @@ by the project's devkit-equal tracking metric (AMOTA, AMOTP, IDS, recall):
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import tempfile
 
@@ -155,8 +156,14 @@ def main():
     parser.add_argument("--split", default="val")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--dort-results", help="detection JSON of a trained DORT on --split")
+    parser.add_argument("--trackers", nargs="+", choices=sorted(TRACKERS), default=list(TRACKERS))
+    parser.add_argument("--ours", default="{}",
+                        help="JSON dict of Tracker settings for 'ours' (a sweep on the train split)")
     parser.add_argument("--smoke", action="store_true", help="a tiny dataset, one seed")
     args = parser.parse_args()
+    overrides = json.loads(args.ours)
+    trackers = {name: (lambda: Tracker(**overrides)) if name == "ours" else TRACKERS[name]
+                for name in args.trackers}
     if args.smoke:
         with tempfile.TemporaryDirectory() as tmp:
             infos = smoke_infos(tmp)
@@ -164,7 +171,7 @@ def main():
         return
     infos = load_split_infos(args.root, VERSION, args.split)
     print(f"{len(infos)} samples of split {args.split!r} of {args.root}; noise seeds {args.seeds}")
-    print(format_rows(run(infos, args.seeds, dort_results=args.dort_results)))
+    print(format_rows(run(infos, args.seeds, trackers, args.dort_results)))
 
 
 if __name__ == "__main__":

@@ -1,10 +1,19 @@
-"""Detection-to-track association: CenterPoint-style centre distance, greedy by distance.
+"""Detection-to-track association costs and the greedy one-to-one matching.
 
-Each current detection is moved into the previous frame's reference frame (ego poses) and back
-in time by its own velocity, then compared in BEV with the tracks' positions at the previous
-frame. Pairs of different classes or farther apart than the class's gate are impossible. Matching
-is greedy in ascending distance over all pairs (not in detection-list order, the CenterPoint
-tracker's known flaw), ties going to the higher-scoring detection.
+Two costs:
+
+* :func:`mahalanobis_matrix` (the tracker's default): the squared Mahalanobis distance between a
+  detection's centre and the track's Kalman prediction, under the innovation covariance
+  ``S = P + R`` (the track's predicted position variance plus the detection's measurement
+  variance). A far match is accepted when the track or the detection is uncertain (a distant
+  camera detection, a track that coasted), a near one is refused when both are confident.
+* :func:`distance_matrix`, CenterPoint's: each current detection is moved into the previous
+  frame's reference frame (ego poses) and back in time by its own velocity, then compared in BEV
+  with the tracks' positions at the previous frame, within a per-class distance gate.
+
+Pairs of different classes are impossible. Matching is greedy in ascending cost over all pairs
+(not in detection-list order, the CenterPoint tracker's known flaw), ties going to the
+higher-scoring detection.
 """
 from __future__ import annotations
 
@@ -42,6 +51,31 @@ def distance_matrix(det_xy: np.ndarray, det_labels: np.ndarray, track_xy: np.nda
     dist = np.sqrt(dx * dx + dy * dy)
     allowed = (det_labels[:, None] == track_labels[None, :]) & (dist <= gates[det_labels][:, None])
     return np.where(allowed, dist, np.inf)
+
+
+def mahalanobis_matrix(det_xy: np.ndarray, det_var: np.ndarray, det_labels: np.ndarray,
+                       track_xy: np.ndarray, track_var: np.ndarray, track_labels: np.ndarray,
+                       gate: float) -> np.ndarray:
+    """Squared Mahalanobis distances (D, T), ``inf`` across classes and beyond ``gate``.
+
+    The position noise is isotropic in the ground plane (the Kalman filter's form), so ``S`` is
+    ``s * I2`` and ``d^2 = |det - track|^2 / s`` with ``s = det_var + track_var``.
+
+    Args:
+        det_xy: (D, 2) detection centres, current frame.
+        det_var: (D,) per-axis variance of each detection's centre.
+        det_labels: (D,) class indices.
+        track_xy: (T, 2) predicted track centres, current frame.
+        track_var: (T,) per-axis variance of each prediction.
+        track_labels: (T,).
+        gate: largest accepted squared distance (chi-square with 2 degrees of freedom: 9.21 keeps
+            99 % of true matches).
+    """
+    dx = det_xy[:, None, 0] - track_xy[None, :, 0]
+    dy = det_xy[:, None, 1] - track_xy[None, :, 1]
+    d2 = (dx * dx + dy * dy) / (det_var[:, None] + track_var[None, :])
+    allowed = (det_labels[:, None] == track_labels[None, :]) & (d2 <= gate)
+    return np.where(allowed, d2, np.inf)
 
 
 def greedy_match(dist: np.ndarray, det_scores: np.ndarray) -> np.ndarray:

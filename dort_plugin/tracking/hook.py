@@ -21,7 +21,10 @@ class TrackerHook(Hook):
 
     After each test iteration every prediction dict gains ``track_ids`` (K,) int64 aligned with
     its boxes: the id of the track a box belongs to, or -1 for a box the tracker does not use
-    (below the score threshold, suppressed by NMS, or of an untracked class). The official
+    (below the score thresholds, suppressed by NMS, or of an untracked class), and
+    ``track_scores`` (K,): the score of that box's track (the tracking submission's
+    ``tracking_score``; 0 where the id is -1). The tracker reads an optional ``sigmas`` field of
+    the predictions (the predicted uncertainty of the boxes, see ``Tracker.centre_sigmas``). The official
     tracking records (``tracking_id``, ``tracking_name``, ``tracking_score`` and the global box
     fields) of the tracked boxes are kept in :attr:`results` and written to ``out_file`` after the
     test epoch when one is given.
@@ -71,12 +74,17 @@ class TrackerHook(Hook):
         out = self.tracker.update(dict(
             sample_token=meta["sample_token"], scene_token=meta["scene_token"],
             timestamp=int(meta["timestamp"]), ego2global=ego2global,
-            boxes=_numpy(pred["boxes"]), scores=scores, labels=_numpy(pred["labels"])))
+            boxes=_numpy(pred["boxes"]), scores=scores, labels=_numpy(pred["labels"]),
+            sigmas=None if pred.get("sigmas") is None else _numpy(pred["sigmas"])))
         ids = np.full(len(scores), -1, dtype=np.int64)
         ids[out["det_indices"]] = out["track_ids"]
+        track_scores = np.zeros(len(scores), dtype=scores.dtype)
+        track_scores[out["det_indices"]] = out["scores"]
         boxes = pred["boxes"]
-        pred["track_ids"] = (torch.as_tensor(ids, device=boxes.device)
-                             if isinstance(boxes, torch.Tensor) else ids)
+        on_device = isinstance(boxes, torch.Tensor)
+        pred["track_ids"] = torch.as_tensor(ids, device=boxes.device) if on_device else ids
+        pred["track_scores"] = (torch.as_tensor(track_scores, device=boxes.device) if on_device
+                                else track_scores)
         tracked = {k: out[k] for k in ("sample_token", "boxes", "scores", "labels", "track_ids")}
         self.results[meta["sample_token"]] = prediction_to_records(tracked, ego2global,
                                                                    tracking=True)

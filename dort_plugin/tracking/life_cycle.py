@@ -17,6 +17,8 @@ class Tracks:
         cov: (T, 2, 2) Kalman covariance of (position, velocity), shared by the x and y axes.
         misses: (T,) consecutive frames without a matched detection.
         hits: (T,) frames with a matched detection (including the birth).
+        score_sum: (T,) sum of the scores of the track's detections (its output score is
+            derived from it, see ``Tracker``).
     """
 
     ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -25,6 +27,7 @@ class Tracks:
     cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
     misses: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     hits: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    score_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -50,8 +53,9 @@ class LifeCycle:
     """
 
     def __init__(self, max_misses: int = 2):
-        if max_misses < 0:
-            raise ValueError(f"max_misses must be >= 0, got {max_misses}")
+        if isinstance(max_misses, bool) or int(max_misses) != max_misses or max_misses < 0:
+            raise ValueError(f"tracker config 'max_misses' must be an integer >= 0, "
+                             f"got {max_misses!r}")
         self.max_misses = int(max_misses)
         self._next_id = 0
 
@@ -61,11 +65,13 @@ class LifeCycle:
         self._next_id += n
         return ids
 
-    def birth(self, labels: np.ndarray, state: np.ndarray, cov: np.ndarray) -> Tracks:
-        """New tracks, one per unmatched detection."""
+    def birth(self, labels: np.ndarray, state: np.ndarray, cov: np.ndarray,
+              scores: np.ndarray) -> Tracks:
+        """New tracks, one per unmatched detection (``scores`` (N,) their detection scores)."""
         n = len(labels)
         return Tracks(ids=self.new_ids(n), labels=labels.astype(np.int64), state=state, cov=cov,
-                      misses=np.zeros(n, dtype=np.int64), hits=np.ones(n, dtype=np.int64))
+                      misses=np.zeros(n, dtype=np.int64), hits=np.ones(n, dtype=np.int64),
+                      score_sum=np.asarray(scores, dtype=np.float64))
 
     def step(self, tracks: Tracks, matched: np.ndarray) -> Tracks:
         """Count hits and misses for a frame and drop the tracks that missed too often.

@@ -28,31 +28,61 @@ class ConstantVelocityKalman:
         pos_std: measurement noise of the detected centre (m).
         vel_std: measurement noise of the detected velocity (m/s).
         init_vel_std: extra velocity uncertainty of a new track on top of ``vel_std`` (m/s).
+        pos_rel_std: extra centre noise per metre of distance from the ego (m/m): a camera's
+            depth error grows with the distance; the noise of a detection at range ``r`` is
+            ``pos_std + pos_rel_std * r``.
     """
 
-    def __init__(self, accel_std=3.0, pos_std=0.5, vel_std=1.0, init_vel_std=2.0):
-        self.accel_std = np.asarray(accel_std, dtype=np.float64)
-        self.pos_std = np.asarray(pos_std, dtype=np.float64)
-        self.vel_std = np.asarray(vel_std, dtype=np.float64)
-        self.init_vel_std = np.asarray(init_vel_std, dtype=np.float64)
+    def __init__(self, accel_std=3.0, pos_std=0.5, vel_std=1.0, init_vel_std=2.0,
+                 pos_rel_std=0.0):
+        values = dict(accel_std=accel_std, pos_std=pos_std, vel_std=vel_std,
+                      init_vel_std=init_vel_std, pos_rel_std=pos_rel_std)
+        for key, value in values.items():
+            value = np.asarray(value, dtype=np.float64)
+            finite = value[np.isfinite(value)]  # NaN marks an untracked class
+            if np.any(finite < 0) or np.isinf(value).any():
+                raise ValueError(f"tracker config 'motion.{key}' must be finite and >= 0, "
+                                 f"got {values[key]}")
+            setattr(self, key, value)
+        if np.any(np.asarray(pos_std) == 0) and np.all(np.asarray(pos_rel_std) == 0):
+            raise ValueError("tracker config 'motion.pos_std' must be > 0 (the measurement noise "
+                             "of a detected centre); got 0")
 
     @staticmethod
     def _var(std: np.ndarray, labels: np.ndarray):
         """Per-track variances (N,) of per-class standard deviations, or one float for all."""
         return std[labels] ** 2 if std.ndim else float(std) ** 2
 
-    def initiate(self, measurements: np.ndarray, labels: np.ndarray):
+    def position_var(self, measurements: np.ndarray, labels: np.ndarray,
+                     sigmas: np.ndarray | None = None) -> np.ndarray:
+        """Measurement variance (N,) of each detection's centre, per axis.
+
+        Args:
+            measurements: (N, 4) ``[x, y, vx, vy]`` in the ego's reference frame.
+            labels: (N,) class indices.
+            sigmas: optional (N,) predicted standard deviation of the centre (m), e.g. DORT's
+                refined-box uncertainty; it replaces the range model where given (finite).
+        """
+        rel = self.pos_rel_std[labels] if self.pos_rel_std.ndim else self.pos_rel_std
+        std = (self.pos_std[labels] if self.pos_std.ndim else self.pos_std) + \
+            rel * np.sqrt(measurements[:, 0] ** 2 + measurements[:, 1] ** 2)
+        if sigmas is not None:
+            std = np.where(np.isfinite(sigmas), sigmas, std)
+        return np.broadcast_to(std * std, (len(measurements),))
+
+    def initiate(self, measurements: np.ndarray, labels: np.ndarray, pos_var=None):
         """New tracks from detections.
 
         Args:
             measurements: (N, 4) ``[x, y, vx, vy]``.
             labels: (N,) class indices.
+            pos_var: (N,) centre measurement variance (default :meth:`position_var`).
 
         Returns:
             state (N, 4) and per-axis covariance (N, 2, 2) of ``(position, velocity)``.
         """
         cov = np.zeros((len(labels), 2, 2))
-        cov[:, 0, 0] = self._var(self.pos_std, labels)
+        cov[:, 0, 0] = self.position_var(measurements, labels) if pos_var is None else pos_var
         cov[:, 1, 1] = self._var(self.vel_std, labels) + self._var(self.init_vel_std, labels)
         return measurements.astype(np.float64, copy=True), cov
 
@@ -77,10 +107,13 @@ class ConstantVelocityKalman:
         return new_state, cov
 
     def update(self, state: np.ndarray, cov: np.ndarray, measurements: np.ndarray,
-               labels: np.ndarray):
-        """Correct (N, 4) states with (N, 4) measurements ``[x, y, vx, vy]``."""
+               labels: np.ndarray, pos_var=None):
+        """Correct (N, 4) states with (N, 4) measurements ``[x, y, vx, vy]``.
+
+        ``pos_var`` (N,) is the centre measurement variance (default :meth:`position_var`).
+        """
         s = cov.copy()                                  # innovation covariance P + R
-        s[:, 0, 0] += self._var(self.pos_std, labels)
+        s[:, 0, 0] += self.position_var(measurements, labels) if pos_var is None else pos_var
         s[:, 1, 1] += self._var(self.vel_std, labels)
         det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
         s_inv = np.stack([s[:, 1, 1], -s[:, 0, 1], -s[:, 1, 0], s[:, 0, 0]], 1).reshape(-1, 2, 2)

@@ -36,10 +36,11 @@ def test_velocity_compensation_is_needed():
     for frame in frames:
         frame["boxes"] = frame["boxes"].copy()
         frame["boxes"][:, 7:9] = 0.0  # a detector without velocities
-    ids = run(Tracker(distance_gates=10.0), frames, owners)
+    ids = run(Tracker(association="distance", distance_gates=10.0), frames, owners)
     assert any(len(set(v)) > 1 for v in ids.values())
     frames, owners = make_frames(objects, TIMES, noise=0.0)
-    assert_one_id_each(run(Tracker(distance_gates=10.0), frames, owners), objects)
+    assert_one_id_each(run(Tracker(association="distance", distance_gates=10.0), frames, owners),
+                       objects)
 
 
 def test_occluded_trajectory_keeps_id_within_age_limit():
@@ -126,12 +127,19 @@ def test_output_fields_and_filters():
                (CAR, (20.0, 0.0), (0.0, 0.0))]
     frames, _ = make_frames(objects, TIMES[:1])
     frame = {**frames[0], "scores": np.array([0.9, 0.8, 0.7, 0.95, 0.2])}
-    out = Tracker().update(frame)
     # Car 1 overlaps car 0 (suppressed), the pedestrian inside car 0 is another class (kept),
-    # the barrier is not tracked, the last car scores below 0.25.
+    # the barrier is not tracked, the last car scores below the start threshold (a low-score
+    # detection only extends tracks, and there are none yet).
+    tracker = Tracker(score_threshold=0.25, track_score_hits=1.0)
+    out = tracker.update(frame)
     assert out["det_indices"].tolist() == [0, 2]
     np.testing.assert_array_equal(out["boxes"], frame["boxes"][[0, 2]])
-    np.testing.assert_array_equal(out["scores"], [0.9, 0.7])
+    # A track's score: the sum of its detection scores over (hits + track_score_hits).
+    np.testing.assert_allclose(out["scores"], [0.9 / 2, 0.7 / 2])
+    later = tracker.update({**make_frames(objects, TIMES[1:2])[0][0],
+                            "scores": np.array([0.5, 0.4, 0.3, 0.95, 0.2])})
+    assert later["det_indices"].tolist() == [0, 2]
+    np.testing.assert_allclose(later["scores"], [(0.9 + 0.5) / 3, (0.7 + 0.3) / 3])
     assert out["labels"].tolist() == [CAR, PEDESTRIAN] and out["track_ids"].dtype == np.int64
 
 

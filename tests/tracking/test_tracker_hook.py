@@ -29,7 +29,8 @@ def batches(frames, batch_size=2):
 def test_hook_attaches_track_ids_and_keeps_official_records(tmp_path):
     frames, _ = make_frames(OBJECTS, np.arange(4) * 0.5)
     out_file = tmp_path / "trk.json"
-    hook = HOOKS.build(dict(type="TrackerHook", tracker=dict(max_misses=2), out_file=str(out_file)))
+    hook = HOOKS.build(dict(type="TrackerHook", tracker=dict(max_misses=2, track_score_hits=1.0),
+                            out_file=str(out_file)))
     hook.before_test(None)
     predictions = []
     for i, (data_batch, outputs) in enumerate(batches(frames)):
@@ -45,7 +46,7 @@ def test_hook_attaches_track_ids_and_keeps_official_records(tmp_path):
 
     written = read_submission(out_file)
     assert sorted(written["results"]) == sorted(f["sample_token"] for f in frames)
-    for frame in frames:
+    for k, (frame, pred) in enumerate(zip(frames, predictions)):
         records = written["results"][frame["sample_token"]]
         assert [r["tracking_name"] for r in records] == ["car", "pedestrian"]
         assert {r["tracking_id"] for r in records} == {str(i) for i in car_ids | ped_ids}
@@ -53,8 +54,10 @@ def test_hook_attaches_track_ids_and_keeps_official_records(tmp_path):
         expected = transform_boxes(frame["boxes"][:2].astype(np.float32).astype(np.float64),
                                    frame["ego2global"])
         np.testing.assert_allclose([r["translation"] for r in records], expected[:, :3], atol=1e-4)
-        np.testing.assert_allclose([r["tracking_score"] for r in records], frame["scores"][:2],
-                                   atol=1e-6)
+        # Track scores: k + 1 equal detection scores over (k + 1 hits + 1), untracked boxes 0.
+        track_scores = frame["scores"][:2] * (k + 1) / (k + 2)
+        np.testing.assert_allclose([r["tracking_score"] for r in records], track_scores, atol=1e-6)
+        np.testing.assert_allclose(pred["track_scores"].numpy(), [*track_scores, 0.0], atol=1e-6)
     assert json.loads(out_file.read_text())["meta"]["use_camera"] is True
 
 
@@ -123,7 +126,8 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
     from dort_plugin.commands.track import sample_order
     from dort_plugin.engine.runner import Runner
     from dort_plugin.evaluation.metric import evaluate_tracking_table
-    from dort_plugin.evaluation.submission import default_meta, submission_to_table
+    from dort_plugin.evaluation.submission import (default_meta, predictions_to_table,
+                                                   submission_to_table)
     from dort_plugin.evaluation.tracking import TRACKING_CONFIG
     from registry import Config
 
@@ -137,7 +141,10 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
                      velocity_std=0.0, drop_rate=0.0, false_rate=0.0)
     out_file = tmp_path / "trk.json"
     max_misses = 2
-    cfg.custom_hooks = [dict(type="TrackerHook", tracker=dict(max_misses=max_misses),
+    # Equal track scores (track_score_hits=0: the mean detection score, all 0.95 here), so the
+    # devkit's best-MOTA threshold keeps every track and the counts below are exact.
+    cfg.custom_hooks = [dict(type="TrackerHook", tracker=dict(max_misses=max_misses,
+                                                              track_score_hits=0.0),
                              out_file=str(out_file))]
     runner = Runner(cfg, work_dir=str(tmp_path), device="cpu", progress=False)
     metrics = runner.test(evaluator_cfg=dict(type="NuScenesMetric", tracking=True))
@@ -149,9 +156,14 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
     from_file = evaluate_tracking_table(
         submission_to_table(results, [info["token"] for info in infos], tracking=True), infos,
         default_meta())
+    # The in-memory predictions with their track scores are the written submission.
+    in_memory = evaluate_tracking_table(predictions_to_table(
+        [dict(p, scores=p["track_scores"]) for p in runner.last_results], infos, tracking=True),
+        infos, default_meta())
     for key in ("amota", "amotp", "recall", "motar", "tp", "fp", "fn", "ids", "frag"):
-        assert summary[key] == pytest.approx(from_file[key], nan_ok=True), key
+        assert in_memory[key] == pytest.approx(from_file[key], nan_ok=True), key
     assert metrics["tracking/AMOTA"] == pytest.approx(summary["amota"])
+    summary = from_file  # NuScenesMetric ranks by detection scores (see test_metric_reads_...)
 
     order = sample_order(infos)
     expected = noise_free_expectation(infos, order, TRACKING_CONFIG["class_range"], max_misses)
@@ -184,3 +196,32 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
         ids = pred["track_ids"][pred["track_ids"] >= 0].tolist()
         written = [r["tracking_id"] for r in results[pred["sample_token"]]]
         assert sorted(map(str, ids)) == sorted(written)
+
+
+@pytest.mark.xfail(strict=True, reason="NuScenesMetric(tracking=True) ranks tracks by the "
+                   "detection 'scores'; it must read the predictions' 'track_scores' (the "
+                   "tracking submission's tracking_score), a change in dort_plugin/evaluation")
+def test_metric_reads_track_scores_of_tracked_predictions(synthetic_root):
+    from dort_plugin.commands.track import sample_order
+    from dort_plugin.evaluation.gt import load_split_infos
+    from dort_plugin.evaluation.metric import NuScenesMetric, evaluate_tracking_table
+    from dort_plugin.evaluation.submission import predictions_to_table
+
+    infos = load_split_infos(synthetic_root, "v1.0-trainval", "all")
+    rng = np.random.default_rng(0)
+    hook = HOOKS.build(dict(type="TrackerHook"))
+    hook.before_test(None)
+    predictions = []
+    for i in sample_order(infos):
+        info, ann = infos[i], infos[i]["ann"]
+        boxes = np.nan_to_num(np.asarray(ann["boxes"], np.float64).reshape(-1, 9))
+        pred = dict(sample_token=info["token"], boxes=boxes, labels=np.asarray(ann["labels"]),
+                    scores=rng.uniform(0.05, 0.95, len(boxes)))
+        hook.track(pred, dict(sample_token=info["token"], scene_token=info["scene_token"],
+                              timestamp=info["timestamp"], ego2global=info["ego2global"]))
+        predictions.append(pred)
+    expected = evaluate_tracking_table(predictions_to_table(
+        [dict(p, scores=p["track_scores"]) for p in predictions], infos, tracking=True), infos)
+    metric = NuScenesMetric(tracking=True)
+    metric.evaluate(predictions, infos)
+    assert metric.summaries["tracking"]["amota"] == pytest.approx(expected["amota"])

@@ -140,8 +140,10 @@ def test_preprocessor_threshold_classes_and_canonical_order():
 
 def test_life_cycle_ages_and_removes():
     life = LifeCycle(max_misses=1)
-    tracks = life.birth(np.array([0, 1, 2]), np.zeros((3, 4)), np.zeros((3, 2, 2)))
+    tracks = life.birth(np.array([0, 1, 2]), np.zeros((3, 4)), np.zeros((3, 2, 2)),
+                        np.array([0.9, 0.5, 0.2]))
     assert tracks.ids.tolist() == [0, 1, 2] and tracks.hits.tolist() == [1, 1, 1]
+    assert tracks.score_sum.tolist() == [0.9, 0.5, 0.2]
     tracks = life.step(tracks, np.array([True, False, False]))
     assert tracks.misses.tolist() == [0, 1, 1]
     tracks = life.step(tracks, np.array([False, True, False]))
