@@ -78,22 +78,43 @@ def mahalanobis_matrix(det_xy: np.ndarray, det_var: np.ndarray, det_labels: np.n
     return np.where(allowed, d2, np.inf)
 
 
-def greedy_match(dist: np.ndarray, det_scores: np.ndarray) -> np.ndarray:
-    """Greedy one-to-one matching in ascending distance, ties by detection score (descending).
+def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.ndarray:
+    """Greedy one-to-one matching in ascending cost, ties by detection score (descending).
+
+    Exactly the loop "take the cheapest pair whose detection and track are both free", without
+    the loop over pairs: a pair that is the cheapest of both its row and its column among the
+    remaining pairs is the one the loop would take, so rounds of such mutual minima (on the
+    pairs' ranks, which break ties) remove all of the loop's pairs, usually in one or two rounds.
 
     Args:
-        dist: (D, T) distances, ``inf`` for impossible pairs.
+        cost: (D, T) costs, ``inf`` for impossible pairs.
         det_scores: (D,).
+        priority: optional (D,) integer stage of each detection; every pair of a lower stage goes
+            before any of a higher one (the two-stage association in one pass).
 
     Returns:
-        (K, 2) int array of ``(detection, track)`` pairs.
+        (K, 2) int array of ``(detection, track)`` pairs, in the loop's order.
     """
-    di, ti = np.nonzero(np.isfinite(dist))
-    order = np.lexsort((ti, -det_scores[di], dist[di, ti]))
-    det_used, track_used, pairs = set(), set(), []
-    for d, t in zip(di[order].tolist(), ti[order].tolist()):
-        if d not in det_used and t not in track_used:
-            det_used.add(d)
-            track_used.add(t)
-            pairs.append((d, t))
-    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    di, ti = np.nonzero(np.isfinite(cost))
+    if not len(di):
+        return np.zeros((0, 2), dtype=np.int64)
+    keys = (ti, -det_scores[di], cost[di, ti])
+    order = np.lexsort(keys if priority is None else keys + (priority[di],))
+    unused = len(order)
+    rank = np.full(cost.shape, unused, dtype=np.int64)
+    rank[di[order], ti[order]] = np.arange(len(order))
+    rows = np.arange(cost.shape[0])
+    found = []
+    while True:
+        best_track = rank.argmin(axis=1)
+        row_min = rank[rows, best_track]
+        mutual = (row_min < unused) & (rank.min(axis=0)[best_track] == row_min)
+        if not mutual.any():
+            break
+        d = np.flatnonzero(mutual)
+        t = best_track[d]
+        found.append(np.stack([row_min[d], d, t], axis=1))
+        rank[d, :] = unused
+        rank[:, t] = unused
+    found = np.concatenate(found)
+    return found[np.argsort(found[:, 0])][:, 1:]

@@ -74,10 +74,11 @@ class Tracker:
         motion: motion model config (``TASK_UTILS``); its noise values may be per-class dicts.
     """
 
-    def __init__(self, classes=CLASSES, tracked_classes=TRACKING_CLASSES, score_threshold=0.25,
-                 low_score_threshold=0.1, nms_iou_threshold=0.1, association="mahalanobis",
-                 mahalanobis_gate=9.21, distance_gates=None, max_misses=2, track_score_hits=1.0,
-                 motion=dict(type="ConstantVelocityKalman", pos_rel_std=0.05)):
+    def __init__(self, classes=CLASSES, tracked_classes=TRACKING_CLASSES, score_threshold=0.3,
+                 low_score_threshold=0.0, nms_iou_threshold=0.4, association="mahalanobis",
+                 mahalanobis_gate=4.0, distance_gates=None, max_misses=3, track_score_hits=20.0,
+                 motion=dict(type="ConstantVelocityKalman", accel_std=0.5, pos_std=0.8,
+                             pos_rel_std=0.02, vel_std=0.5)):
         self.classes = tuple(classes)
         unknown = sorted(set(tracked_classes) - set(self.classes))
         if unknown:
@@ -228,20 +229,13 @@ class Tracker:
         prev2cur = global2ego @ self._ego2global
         state, cov = self.motion.predict(tracks.state, tracks.cov, tracks.labels, dt)
         state, cov = self.motion.change_frame(state, cov, prev2cur)
+        # Both stages in one greedy pass: high-score pairs first, then low-score ones.
+        every = np.arange(len(scores))
+        cost = self._costs(every, boxes, labels, pos_var, state[:, :2], cov[:, 0, 0], tracks,
+                           cur2prev, dt)
+        det, trk = greedy_match(cost, scores, priority=(~high).astype(np.int64)).T
         matched = np.zeros(len(tracks), dtype=bool)
-        dets, trks = [], []
-        for stage in (np.flatnonzero(high), np.flatnonzero(~high)):
-            if not len(stage):
-                continue
-            cost = self._costs(stage, boxes, labels, pos_var, state[:, :2], cov[:, 0, 0],
-                               tracks, cur2prev, dt)
-            cost[:, matched] = np.inf                      # taken in the first stage
-            det, trk = greedy_match(cost, scores[stage]).T
-            matched[trk] = True
-            dets.append(stage[det])
-            trks.append(trk)
-        det = np.concatenate(dets) if dets else np.zeros(0, np.int64)
-        trk = np.concatenate(trks) if trks else np.zeros(0, np.int64)
+        matched[trk] = True
         state[trk], cov[trk] = self.motion.update(state[trk], cov[trk], measurements[det],
                                                   labels[det], pos_var[det])
         tracks.state, tracks.cov = state, cov

@@ -48,13 +48,13 @@ def test_occluded_trajectory_keeps_id_within_age_limit():
     # Object 0 hidden for 2 consecutive frames (the allowed maximum).
     frames, owners = make_frames(objects, TIMES, visible=lambda f, i: not (i == 0 and f in (5, 6)),
                                  noise=0.05)
-    ids = run(Tracker(), frames, owners)
+    ids = run(Tracker(max_misses=2), frames, owners)
     assert_one_id_each(ids, objects)
     assert len(ids[0]) == len(TIMES) - 2
     # Hidden for 3 frames: the track dies and the object comes back with a new id.
     frames, owners = make_frames(objects, TIMES,
                                  visible=lambda f, i: not (i == 0 and f in (5, 6, 7)))
-    ids = run(Tracker(), frames, owners)
+    ids = run(Tracker(max_misses=2), frames, owners)
     assert len(set(ids[0])) == 2 and len(set(ids[1])) == 1
 
 
@@ -77,7 +77,7 @@ def test_any_detection_order_gives_the_same_tracks():
 def test_empty_frames_keep_tracks_alive_within_age_limit():
     objects = [(CAR, (0.0, 10.0), (5.0, 0.0)), (PEDESTRIAN, (8.0, -3.0), (0.0, 1.0))]
     frames, owners = make_frames(objects, TIMES[:8])
-    tracker = Tracker()
+    tracker = Tracker(max_misses=2)
     first = tracker.update(frames[0])
     for f in (1, 2):  # two frames with no detections, one with only an untracked class
         empty = {**frames[f], "boxes": np.zeros((0, 9)), "scores": np.zeros(0),
