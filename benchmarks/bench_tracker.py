@@ -2,9 +2,12 @@
 
 A synthetic scene of objects of the tracked classes moving at constant velocity around an ego
 vehicle that drives forward; every frame yields 50 detections (noisy true objects, a few
-near-duplicates for NMS to remove and a few false positives). Target: >= 2000 frames/s.
+near-duplicates for NMS to remove and a few false positives). The tracker runs with its defaults
+(both association stages, Mahalanobis gating). Target: >= 5000 frames/s. The time spent in the
+pre-processing (score threshold and NMS) alone is printed too.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_tracker.py [--frames 2000]
+    python benchmarks/bench_tracker.py --smoke
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from dort_plugin.structures.transforms import make_transform, yaw_to_quaternion 
 from dort_plugin.tracking import Tracker  # noqa: E402
 from dort_plugin.evaluation.tracking import TRACKING_CLASSES  # noqa: E402
 
-TARGET_FPS = 2000.0
+TARGET_FPS = 5000.0
 
 
 def make_frames(num_frames: int, num_dets: int = 50, seed: int = 0) -> list:
@@ -65,7 +68,10 @@ def make_frames(num_frames: int, num_dets: int = 50, seed: int = 0) -> list:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000)
+    parser.add_argument("--smoke", action="store_true", help="100 frames")
     args = parser.parse_args()
+    if args.smoke:
+        args.frames = 100
     if hasattr(os, "sched_setaffinity"):  # one core, as the target says
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     frames = make_frames(args.frames)
@@ -77,6 +83,10 @@ def main():
     for frame in frames:
         out = tracker.update(frame)
     elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    start_pre = time.process_time()
+    for frame in frames:
+        tracker.preprocess(frame["boxes"], frame["scores"], frame["labels"])
+    pre_cpu = time.process_time() - start_pre
     fps, cpu_fps = args.frames / elapsed, args.frames / cpu
     print(f"tracker: {args.frames} frames x {len(frames[0]['boxes'])} detections in "
           f"{elapsed:.3f} s wall, {cpu:.3f} s CPU")
@@ -86,6 +96,8 @@ def main():
     print(f"frames/s (wall): {fps:.0f}  ratio to target {TARGET_FPS:.0f}: {fps / TARGET_FPS:.2f}")
     print(f"frames/s (CPU):  {cpu_fps:.0f}  ratio to target {TARGET_FPS:.0f}: "
           f"{cpu_fps / TARGET_FPS:.2f}")
+    print(f"pre-processing (threshold, NMS) alone: {pre_cpu:.3f} s CPU, "
+          f"{pre_cpu / cpu:.0%} of the tracker's time")
     print(f"live tracks at the end: {len(tracker.tracks)}, kept detections last frame: "
           f"{len(out['boxes'])}, highest track id: {tracker.tracks.ids.max()}")
 

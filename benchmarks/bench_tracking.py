@@ -141,10 +141,10 @@ def format_rows(rows) -> str:
 
 
 def smoke_infos(tmp) -> list:
-    """A tiny generated dataset (two scenes of six keyframes, small images)."""
+    """A tiny generated dataset (two scenes of four keyframes, tiny images)."""
     from dort_plugin.commands.create_infos import create_infos
     from dort_plugin.datasets.synthetic import generate_synthetic_dataset
-    generate_synthetic_dataset(tmp, num_scenes=2, samples_per_scene=6, image_size=(64, 36),
+    generate_synthetic_dataset(tmp, num_scenes=2, samples_per_scene=4, image_size=(32, 18),
                                progress=False, version=VERSION)
     create_infos(tmp, VERSION)
     return load_split_infos(tmp, VERSION, "all")

@@ -75,7 +75,7 @@ class Tracker:
     """
 
     def __init__(self, classes=CLASSES, tracked_classes=TRACKING_CLASSES, score_threshold=0.3,
-                 low_score_threshold=0.0, nms_iou_threshold=0.4, association="mahalanobis",
+                 low_score_threshold=0.0, nms_iou_threshold=0.1, association="mahalanobis",
                  mahalanobis_gate=4.0, distance_gates=None, max_misses=3, track_score_hits=20.0,
                  motion=dict(type="ConstantVelocityKalman", accel_std=0.5, pos_std=0.8,
                              pos_rel_std=0.02, vel_std=0.5)):
