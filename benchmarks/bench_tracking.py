@@ -13,6 +13,9 @@ by the project's devkit-equal tracking metric (AMOTA, AMOTP, IDS, recall):
     OMP_NUM_THREADS=1 python benchmarks/bench_tracking.py --root data/synthetic --split val \
         [--dort-results work_dirs/demo/dort_pred/detections.json] [--seeds 0 1 2]
     python benchmarks/bench_tracking.py --smoke      # a tiny generated dataset, seconds
+
+``--sweep`` (train split only) is how the tracker's defaults were chosen: coordinate descent from
+the defaults over :data:`SWEEP_GRID`, objective the mean AMOTA of the NoisyGT sets.
 """
 from __future__ import annotations
 
@@ -46,6 +49,54 @@ TRACKERS = {
     "CenterPoint": lambda: CenterPointTracker(),
     "SimpleTrack": lambda: SimpleTrackTracker(),
 }
+
+
+# Candidate values per setting (``motion.*``: the Kalman filter's noises).
+SWEEP_GRID = {
+    "score_threshold": [0.1, 0.2, 0.3, 0.4],
+    "low_score_threshold": [0.0, 0.05, 0.1],
+    "mahalanobis_gate": [2.0, 3.0, 4.0, 6.0, 9.21, 13.8],
+    "track_score_hits": [0.0, 1.0, 4.0, 12.0, 20.0, 40.0],
+    "max_misses": [1, 2, 3, 4],
+    "nms_iou_threshold": [0.05, 0.1, 0.2, 0.4],
+    "motion.pos_std": [0.5, 0.8, 1.0],
+    "motion.pos_rel_std": [0.0, 0.02, 0.03, 0.05],
+    "motion.accel_std": [0.5, 1.5, 3.0],
+    "motion.vel_std": [0.5, 1.0, 2.0],
+}
+
+
+def tracker_settings(flat: dict) -> dict:
+    """``Tracker`` keyword arguments of flat settings (``motion.<noise>`` keys)."""
+    out = {k: v for k, v in flat.items() if not k.startswith("motion.")}
+    noises = {k[len("motion."):]: v for k, v in flat.items() if k.startswith("motion.")}
+    out["motion"] = dict(type="ConstantVelocityKalman", **noises)
+    return out
+
+
+def sweep(infos, seeds, start: dict, grid=SWEEP_GRID, rounds: int = 1):
+    """Coordinate descent of the mean NoisyGT AMOTA of ``Tracker`` settings; prints each step."""
+    sets = detection_sets(infos, seeds)
+
+    def objective(flat):
+        make = lambda: Tracker(**tracker_settings(flat))  # noqa: E731
+        return float(np.mean([score(infos, track(make(), infos, dets))["AMOTA"]
+                              for per_seed in sets.values() for dets in per_seed]))
+
+    best, best_value = dict(start), objective(start)
+    print(f"start {best_value:.4f} {best}")
+    for _ in range(rounds):
+        for key, values in grid.items():
+            for value in values:
+                trial = dict(best, **{key: value})
+                if value == best.get(key) or trial["low_score_threshold"] > trial["score_threshold"]:
+                    continue
+                value_of = objective(trial)
+                print(f"{key}={value}: {value_of:.4f}", flush=True)
+                if value_of > best_value + 1e-4:
+                    best, best_value = trial, value_of
+    print(f"best {best_value:.4f} {best}")
+    return best
 
 
 def noisy_gt_detections(infos, scale: float, scores: str, seed: int = 0) -> list:
@@ -160,6 +211,8 @@ def main():
     parser.add_argument("--ours", default="{}",
                         help="JSON dict of Tracker settings for 'ours' (a sweep on the train split)")
     parser.add_argument("--smoke", action="store_true", help="a tiny dataset, one seed")
+    parser.add_argument("--sweep", action="store_true",
+                        help="coordinate descent of the tracker's settings (train split only)")
     args = parser.parse_args()
     overrides = json.loads(args.ours)
     trackers = {name: (lambda: Tracker(**overrides)) if name == "ours" else TRACKERS[name]
@@ -170,6 +223,20 @@ def main():
             print(format_rows(run(infos, [0])))
         return
     infos = load_split_infos(args.root, VERSION, args.split)
+    if args.sweep:
+        if args.split != "train":
+            parser.error("--sweep chooses settings: run it on --split train only")
+        defaults = Tracker()
+        start = dict(score_threshold=float(np.nanmax(defaults.score_thresholds)),
+                     low_score_threshold=defaults.low_score_threshold,
+                     mahalanobis_gate=defaults.mahalanobis_gate,
+                     track_score_hits=defaults.track_score_hits,
+                     max_misses=defaults.life_cycle.max_misses,
+                     nms_iou_threshold=defaults.preprocess.nms_iou_threshold,
+                     **{f"motion.{k}": float(getattr(defaults.motion, k))
+                        for k in ("pos_std", "pos_rel_std", "accel_std", "vel_std")})
+        sweep(infos, args.seeds, dict(start, **overrides))
+        return
     print(f"{len(infos)} samples of split {args.split!r} of {args.root}; noise seeds {args.seeds}")
     print(format_rows(run(infos, args.seeds, trackers, args.dort_results)))
 

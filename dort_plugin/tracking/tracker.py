@@ -145,7 +145,8 @@ class Tracker:
         """Per-detection centre standard deviation (N,) from the frame's optional ``sigmas``.
 
         ``sigmas`` is (N,) metres, or (N, A >= 2) per box attribute (DORT's predicted sigma of
-        ``x, y, ...``), of which the ground-plane mean variance is used. None when absent.
+        ``x, y, ...``), of which the ground-plane mean variance is used; NaN for a box without
+        one (the range model then applies). None when absent.
         """
         if frame.get("sigmas") is None:
             return None

@@ -124,3 +124,17 @@ def test_bad_sigmas_name_the_sample():
     frames = _pedestrian_frames(0.0, 1.0)
     with pytest.raises(ValueError, match="scene-a-0.*sigmas"):
         Tracker().update({**frames[0], "sigmas": np.array([-1.0])})
+
+
+def test_nan_sigmas_fall_back_to_the_range_model():
+    # Boxes a detector did not refine carry NaN: they get pos_std + pos_rel_std * range.
+    frames = _pedestrian_frames(1.5, 1.0)
+    plain = [{k: v for k, v in f.items() if k != "sigmas"} for f in frames]
+    nan = [{**f, "sigmas": np.full((1, 9), np.nan)} for f in plain]
+    tracker_a, tracker_b = Tracker(), Tracker()
+    for a, b in zip(plain, nan):
+        out_a, out_b = tracker_a.update(a), tracker_b.update(b)
+        np.testing.assert_array_equal(out_a["track_ids"], out_b["track_ids"])
+    np.testing.assert_allclose(tracker_a.tracks.cov, tracker_b.tracks.cov)
+    var = Tracker().motion.position_var(np.array([[30.0, 40.0, 0, 0]]), np.array([PEDESTRIAN]))
+    assert var[0] == pytest.approx((0.8 + 0.02 * 50.0) ** 2)
