@@ -44,8 +44,11 @@ VERSION = "v1.0-trainval"
 NOISE_X1 = dict(center_std=0.2, depth_std=0.5, depth_rel_std=0.05, size_std=0.05, yaw_std=0.1,
                 velocity_std=0.5, drop_rate=0.1, false_rate=0.1)
 FLAT_SCORE_RANGE = (0.05, 0.95)
+# "ours + sigma" also reads each detection's standard deviation (``sigmas``): for NoisyGT the
+# noise model's own (an oracle of what DORT's predicted uncertainty estimates); the others never see it.
 TRACKERS = {
     "ours": lambda: Tracker(),
+    "ours + sigma": lambda: Tracker(),
     "CenterPoint": lambda: CenterPointTracker(),
     "SimpleTrack": lambda: SimpleTrackTracker(),
 }
@@ -108,7 +111,8 @@ def noisy_gt_detections(infos, scale: float, scores: str, seed: int = 0) -> list
         scores: ``"error"`` (the detector's, falling with the error) or ``"flat"`` (uniform).
         seed: noise seed.
     """
-    model = NoisyGTProposals(**{k: v * scale for k, v in NOISE_X1.items()}, seed=seed)
+    noise = {k: v * scale for k, v in NOISE_X1.items()}
+    model = NoisyGTProposals(**noise, seed=seed)
     rng = np.random.default_rng(seed)
     out = []
     for info in infos:
@@ -121,10 +125,18 @@ def noisy_gt_detections(infos, scale: float, scores: str, seed: int = 0) -> list
                      metas=[dict(sample_token=info["token"])],
                      cam2ref=torch.as_tensor(cam2ref, dtype=torch.float32)[None, None])
         pred = {k: v.numpy() for k, v in model.predict(batch)[0].items()}
+        # The BEV centre noise of each true box, isotropic: depth noise along the ray (about
+        # horizontal) spread over the two axes plus the BEV noise; NaN for false boxes.
+        gt = pred["gt_indices"]
+        dist = np.linalg.norm(boxes[np.maximum(gt, 0), None, :3] - cam2ref[None, :, :3, 3],
+                              axis=2).min(axis=1)
+        depth = noise["depth_std"] + noise["depth_rel_std"] * dist
+        sigmas = np.where(gt >= 0, np.sqrt(noise["center_std"] ** 2 + 0.5 * depth ** 2), np.nan)
         if scores == "flat":
             pred["scores"] = rng.uniform(*FLAT_SCORE_RANGE, len(pred["scores"]))
         out.append(dict(sample_token=info["token"], boxes=pred["boxes"].astype(np.float64),
-                        scores=pred["scores"].astype(np.float64), labels=pred["labels"]))
+                        scores=pred["scores"].astype(np.float64), labels=pred["labels"],
+                        sigmas=sigmas))
     return out
 
 
@@ -140,12 +152,14 @@ def result_file_detections(infos, path) -> list:
     return out
 
 
-def track(tracker, infos, detections) -> list:
-    """Tracked prediction dicts (with ``track_ids``) of the samples, scene by scene in time order."""
+def track(tracker, infos, detections, sigmas: bool = False) -> list:
+    """Tracked prediction dicts (with ``track_ids``) of the samples, scene by scene in time order;
+    the detections' ``sigmas`` reach the tracker only with ``sigmas=True``."""
     tracker.reset()
     out = []
     for i in sample_order(infos):
-        info, det = infos[i], detections[i]
+        info = infos[i]
+        det = {k: v for k, v in detections[i].items() if sigmas or k != "sigmas"}
         res = tracker.update(dict(det, scene_token=info["scene_token"],
                                   timestamp=int(info["timestamp"]),
                                   ego2global=np.asarray(info["ego2global"], np.float64)))
@@ -176,7 +190,10 @@ def run(infos, seeds, trackers=TRACKERS, dort_results=None) -> list:
     rows = []
     for name, per_seed in detection_sets(infos, seeds, dort_results).items():
         for tracker_name, make in trackers.items():
-            metrics = [score(infos, track(make(), infos, dets)) for dets in per_seed]
+            if tracker_name.endswith("sigma") and "sigmas" not in per_seed[0][0]:
+                continue  # detections without uncertainty
+            metrics = [score(infos, track(make(), infos, dets, tracker_name.endswith("sigma")))
+                       for dets in per_seed]
             rows.append((name, tracker_name, {k: float(np.mean([m[k] for m in metrics]))
                                               for k in metrics[0]}))
     return rows
@@ -215,7 +232,7 @@ def main():
                         help="coordinate descent of the tracker's settings (train split only)")
     args = parser.parse_args()
     overrides = json.loads(args.ours)
-    trackers = {name: (lambda: Tracker(**overrides)) if name == "ours" else TRACKERS[name]
+    trackers = {name: (lambda: Tracker(**overrides)) if name.startswith("ours") else TRACKERS[name]
                 for name in args.trackers}
     if args.smoke:
         with tempfile.TemporaryDirectory() as tmp:
