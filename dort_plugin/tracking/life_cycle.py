@@ -38,6 +38,8 @@ class Tracks:
 
     def extend(self, other: "Tracks") -> "Tracks":
         """These tracks followed by ``other``'s."""
+        if not len(other):
+            return self
         return Tracks(*(np.concatenate([getattr(self, name), getattr(other, name)])
                         for name in _FIELDS))
 
@@ -82,4 +84,5 @@ class LifeCycle:
         """
         tracks.misses = np.where(matched, 0, tracks.misses + 1)
         tracks.hits = tracks.hits + matched
-        return tracks.select(tracks.misses <= self.max_misses)
+        alive = tracks.misses <= self.max_misses
+        return tracks if alive.all() else tracks.select(alive)

@@ -112,14 +112,21 @@ class ConstantVelocityKalman:
 
         ``pos_var`` (N,) is the centre measurement variance (default :meth:`position_var`).
         """
-        s = cov.copy()                                  # innovation covariance P + R
-        s[:, 0, 0] += self.position_var(measurements, labels) if pos_var is None else pos_var
-        s[:, 1, 1] += self._var(self.vel_std, labels)
-        det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
-        s_inv = np.stack([s[:, 1, 1], -s[:, 0, 1], -s[:, 1, 0], s[:, 0, 0]], 1).reshape(-1, 2, 2)
-        gain = cov @ (s_inv / det[:, None, None])      # P S^-1, shared by the x and y axes
-        # Rows (position, velocity) x columns (x, y), as in ``predict``.
-        innovation = (measurements - state).reshape(-1, 2, 2)
-        new_state = state + (gain @ innovation).reshape(-1, 4)
-        new_cov = cov - gain @ cov
-        return new_state, 0.5 * (new_cov + new_cov.transpose(0, 2, 1))
+        # P = [[a, b], [b, c]] per track, R = diag(r, q): the 2x2 algebra written out (the
+        # covariance stays symmetric), which is much cheaper than batched matrix products.
+        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+        r = self.position_var(measurements, labels) if pos_var is None else pos_var
+        q = self._var(self.vel_std, labels)
+        sa, sc = a + r, c + q                          # innovation covariance S = P + R
+        inv_det = 1.0 / (sa * sc - b * b)
+        k00, k01 = (a * sc - b * b) * inv_det, b * r * inv_det   # gain P S^-1
+        k10, k11 = b * q * inv_det, (c * sa - b * b) * inv_det
+        d_pos = measurements[:, :2] - state[:, :2]
+        d_vel = measurements[:, 2:] - state[:, 2:]
+        new_state = np.concatenate([state[:, :2] + k00[:, None] * d_pos + k01[:, None] * d_vel,
+                                    state[:, 2:] + k10[:, None] * d_pos + k11[:, None] * d_vel], 1)
+        new_cov = np.empty_like(cov)                   # (I - K) P
+        new_cov[:, 0, 0] = a - k00 * a - k01 * b
+        new_cov[:, 0, 1] = new_cov[:, 1, 0] = b - k00 * b - k01 * c
+        new_cov[:, 1, 1] = c - k10 * b - k11 * c
+        return new_state, new_cov
