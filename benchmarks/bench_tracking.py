@@ -3,7 +3,8 @@
 Every tracker runs on the same detections of one split of the synthetic dataset and is scored
 by the project's devkit-equal tracking metric (AMOTA, AMOTP, IDS, recall):
 
-* NoisyGT ×1 / ×2: ``NoisyGTProposals`` with the noise of ``configs/noisy_gt/noisy_gt_synthetic.py``
+* NoisyGT ×1 / ×2: ``NoisyGTProposals`` with the noise of
+  ``configs/noisy_gt/noisy_gt_synthetic.py``
   (×2: every noise term and rate doubled), the ground truth with at least one lidar or radar
   point, as ``dort test`` on that config gives. "error" scores fall with the box error (the
   detector's own); "flat" scores carry no information: every box, true or false, gets a score
@@ -45,7 +46,8 @@ NOISE_X1 = dict(center_std=0.2, depth_std=0.5, depth_rel_std=0.05, size_std=0.05
                 velocity_std=0.5, drop_rate=0.1, false_rate=0.1)
 FLAT_SCORE_RANGE = (0.05, 0.95)
 # "ours + sigma" also reads each detection's standard deviation (``sigmas``): for NoisyGT the
-# noise model's own (an oracle of what DORT's predicted uncertainty estimates); the others never see it.
+# noise model's own (an oracle of what DORT's predicted uncertainty estimates); the others never
+# see it.
 TRACKERS = {
     "ours": lambda: Tracker(),
     "ours + sigma": lambda: Tracker(),
@@ -92,7 +94,8 @@ def sweep(infos, seeds, start: dict, grid=SWEEP_GRID, rounds: int = 1):
         for key, values in grid.items():
             for value in values:
                 trial = dict(best, **{key: value})
-                if value == best.get(key) or trial["low_score_threshold"] > trial["score_threshold"]:
+                if (value == best.get(key)
+                        or trial["low_score_threshold"] > trial["score_threshold"]):
                     continue
                 value_of = objective(trial)
                 print(f"{key}={value}: {value_of:.4f}", flush=True)
@@ -226,7 +229,7 @@ def main():
     parser.add_argument("--dort-results", help="detection JSON of a trained DORT on --split")
     parser.add_argument("--trackers", nargs="+", choices=sorted(TRACKERS), default=list(TRACKERS))
     parser.add_argument("--ours", default="{}",
-                        help="JSON dict of Tracker settings for 'ours' (a sweep on the train split)")
+                        help="JSON dict of Tracker settings for 'ours' (train split only)")
     parser.add_argument("--smoke", action="store_true", help="a tiny dataset, one seed")
     parser.add_argument("--sweep", action="store_true",
                         help="coordinate descent of the tracker's settings (train split only)")

@@ -1,4 +1,4 @@
-"""Reference trackers the project's :class:`Tracker` is compared with (``benchmarks/bench_tracking.py``).
+"""Reference trackers that ``benchmarks/bench_tracking.py`` compares :class:`Tracker` with.
 
 Both are written from their papers' descriptions, with the :class:`Tracker` frame interface
 (``update(frame) -> {boxes, scores, labels, track_ids, det_indices}``, ``reset()``):

@@ -24,8 +24,8 @@ class TrackerHook(Hook):
     (below the score thresholds, suppressed by NMS, or of an untracked class), and
     ``track_scores`` (K,): the score of that box's track (the tracking submission's
     ``tracking_score``; 0 where the id is -1). The tracker reads an optional ``sigmas`` field of
-    the predictions (the predicted uncertainty of the boxes, see ``Tracker.centre_sigmas``). The official
-    tracking records (``tracking_id``, ``tracking_name``, ``tracking_score`` and the global box
+    the predictions (the predicted uncertainty of the boxes, see ``Tracker.centre_sigmas``).
+    The official tracking records (``tracking_id``, ``tracking_name``, ``tracking_score`` and the global box
     fields) of the tracked boxes are kept in :attr:`results` and written to ``out_file`` after the
     test epoch when one is given.
 
