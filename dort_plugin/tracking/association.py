@@ -1,10 +1,19 @@
-"""Detection-to-track association: CenterPoint-style centre distance, greedy by distance.
+"""Detection-to-track association costs and the greedy one-to-one matching.
 
-Each current detection is moved into the previous frame's reference frame (ego poses) and back
-in time by its own velocity, then compared in BEV with the tracks' positions at the previous
-frame. Pairs of different classes or farther apart than the class's gate are impossible. Matching
-is greedy in ascending distance over all pairs (not in detection-list order, the CenterPoint
-tracker's known flaw), ties going to the higher-scoring detection.
+Two costs:
+
+* :func:`mahalanobis_matrix` (the tracker's default): the squared Mahalanobis distance between a
+  detection's centre and the track's Kalman prediction, under the innovation covariance
+  ``S = P + R`` (the track's predicted position variance plus the detection's measurement
+  variance). A far match is accepted when the track or the detection is uncertain (a distant
+  camera detection, a track that coasted), a near one is refused when both are confident.
+* :func:`distance_matrix`, CenterPoint's: each current detection is moved into the previous
+  frame's reference frame (ego poses) and back in time by its own velocity, then compared in BEV
+  with the tracks' positions at the previous frame, within a per-class distance gate.
+
+Pairs of different classes are impossible. Matching is greedy in ascending cost over all pairs
+(not in detection-list order, the CenterPoint tracker's known flaw), ties going to the
+higher-scoring detection.
 """
 from __future__ import annotations
 
@@ -44,22 +53,68 @@ def distance_matrix(det_xy: np.ndarray, det_labels: np.ndarray, track_xy: np.nda
     return np.where(allowed, dist, np.inf)
 
 
-def greedy_match(dist: np.ndarray, det_scores: np.ndarray) -> np.ndarray:
-    """Greedy one-to-one matching in ascending distance, ties by detection score (descending).
+def mahalanobis_matrix(det_xy: np.ndarray, det_var: np.ndarray, det_labels: np.ndarray,
+                       track_xy: np.ndarray, track_var: np.ndarray, track_labels: np.ndarray,
+                       gate: float) -> np.ndarray:
+    """Squared Mahalanobis distances (D, T), ``inf`` across classes and beyond ``gate``.
+
+    The position noise is isotropic in the ground plane (the Kalman filter's form), so ``S`` is
+    ``s * I2`` and ``d^2 = |det - track|^2 / s`` with ``s = det_var + track_var``.
 
     Args:
-        dist: (D, T) distances, ``inf`` for impossible pairs.
+        det_xy: (D, 2) detection centres, current frame.
+        det_var: (D,) per-axis variance of each detection's centre.
+        det_labels: (D,) class indices.
+        track_xy: (T, 2) predicted track centres, current frame.
+        track_var: (T,) per-axis variance of each prediction.
+        track_labels: (T,).
+        gate: largest accepted squared distance (chi-square with 2 degrees of freedom: 9.21 keeps
+            99 % of true matches).
+    """
+    dx = det_xy[:, None, 0] - track_xy[None, :, 0]
+    dy = det_xy[:, None, 1] - track_xy[None, :, 1]
+    d2 = (dx * dx + dy * dy) / (det_var[:, None] + track_var[None, :])
+    allowed = (det_labels[:, None] == track_labels[None, :]) & (d2 <= gate)
+    return np.where(allowed, d2, np.inf)
+
+
+def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.ndarray:
+    """Greedy one-to-one matching in ascending cost, ties by detection score (descending).
+
+    Exactly the loop "take the cheapest pair whose detection and track are both free", without
+    the loop over pairs: a pair that is the cheapest of both its row and its column among the
+    remaining pairs is the one the loop would take, so rounds of such mutual minima (on the
+    pairs' ranks, which break ties) remove all of the loop's pairs, usually in one or two rounds.
+
+    Args:
+        cost: (D, T) costs, ``inf`` for impossible pairs.
         det_scores: (D,).
+        priority: optional (D,) integer stage of each detection; every pair of a lower stage goes
+            before any of a higher one (the two-stage association in one pass).
 
     Returns:
-        (K, 2) int array of ``(detection, track)`` pairs.
+        (K, 2) int array of ``(detection, track)`` pairs, in the loop's order.
     """
-    di, ti = np.nonzero(np.isfinite(dist))
-    order = np.lexsort((ti, -det_scores[di], dist[di, ti]))
-    det_used, track_used, pairs = set(), set(), []
-    for d, t in zip(di[order].tolist(), ti[order].tolist()):
-        if d not in det_used and t not in track_used:
-            det_used.add(d)
-            track_used.add(t)
-            pairs.append((d, t))
-    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    di, ti = np.nonzero(np.isfinite(cost))
+    if not len(di):
+        return np.zeros((0, 2), dtype=np.int64)
+    keys = (ti, -det_scores[di], cost[di, ti])
+    order = np.lexsort(keys if priority is None else keys + (priority[di],))
+    unused = len(order)
+    rank = np.full(cost.shape, unused, dtype=np.int64)
+    rank[di[order], ti[order]] = np.arange(len(order))
+    rows = np.arange(cost.shape[0])
+    found = []
+    while True:
+        best_track = rank.argmin(axis=1)
+        row_min = rank[rows, best_track]
+        mutual = (row_min < unused) & (rank.min(axis=0)[best_track] == row_min)
+        if not mutual.any():
+            break
+        d = np.flatnonzero(mutual)
+        t = best_track[d]
+        found.append(np.stack([row_min[d], d, t], axis=1))
+        rank[d, :] = unused
+        rank[:, t] = unused
+    found = np.concatenate(found)
+    return found[np.argsort(found[:, 0])][:, 1:]
