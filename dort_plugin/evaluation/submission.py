@@ -115,7 +115,8 @@ def table_to_reference_boxes(table: BoxTable, rows, ego2global) -> np.ndarray:
 
 
 def _prediction_arrays(pred: dict, ego2global, tracking: bool, max_boxes: int) -> dict:
-    """Validated, global-frame arrays of one prediction dict, highest scores first."""
+    """Validated, global-frame arrays of one prediction dict, highest scores first (for tracking,
+    the predictions' ``track_scores`` where present, as the tracking submission writes them)."""
     token = pred.get("sample_token")
     if not isinstance(token, str) or not token:
         raise SubmissionError(f"prediction without a 'sample_token' (got {token!r})")
@@ -134,7 +135,7 @@ def _prediction_arrays(pred: dict, ego2global, tracking: bool, max_boxes: int) -
         raise SubmissionError(f"sample {token}: field 'boxes' has a non-positive size")
     if np.any((labels < 0) | (labels >= len(CLASSES))):
         raise SubmissionError(f"sample {token}: field 'labels' has a class index outside 0..{len(CLASSES) - 1}")
-    track_ids = None
+    track_ids, det_scores = None, scores
     if tracking:
         if "track_ids" not in pred:
             raise SubmissionError(f"sample {token}: tracking needs the field 'track_ids'")
@@ -142,13 +143,21 @@ def _prediction_arrays(pred: dict, ego2global, tracking: bool, max_boxes: int) -
         if len(raw_ids) != len(boxes):
             raise SubmissionError(f"sample {token}: field 'track_ids' differs in length from 'boxes'")
         track_ids = np.asarray([str(t) for t in raw_ids.tolist()], dtype=object)
+        if "track_scores" in pred:  # the tracker's scores rank the tracks (the submission's tracking_score)
+            scores = to_numpy(pred["track_scores"]).astype(np.float64).reshape(-1)
+            if len(scores) != len(boxes) or not np.isfinite(scores).all():
+                raise SubmissionError(f"sample {token}: field 'track_scores' must be finite, one per box")
         keep = np.isin(np.asarray(CLASSES)[labels], TRACKING_CLASSES)
         if raw_ids.dtype.kind in "iuf":  # a negative id marks a box the tracker did not use
             keep &= raw_ids >= 0
         boxes, scores, labels, track_ids = boxes[keep], scores[keep], labels[keep], track_ids[keep]
+        det_scores = det_scores[keep]
         if len(set(track_ids.tolist())) != len(track_ids):
             raise SubmissionError(f"sample {token}: field 'track_ids' repeats an id")
-    order = np.argsort(-scores, kind="stable")[:max_boxes]
+    # Equal scores keep the tracker's canonical order (detection score descending, then x, y, z),
+    # the order its tracking submission is written in, so both rank the boxes alike.
+    first = np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0], -det_scores)) if tracking else np.arange(len(scores))
+    order = first[np.argsort(-scores[first], kind="stable")][:max_boxes]
     out = {k: v[order] for k, v in boxes_to_global(boxes, ego2global).items()}
     out.update(token=token, scores=scores[order], labels=labels[order],
                track_ids=None if track_ids is None else track_ids[order])

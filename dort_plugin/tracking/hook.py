@@ -8,11 +8,8 @@ from dort_plugin.engine import dist
 from dort_plugin.engine.hooks import Hook
 from dort_plugin.evaluation.submission import default_meta, prediction_to_records, write_submission
 from dort_plugin.registry import HOOKS, TASK_UTILS
+from dort_plugin.structures.backend import to_numpy
 from dort_plugin.tracking.tracker import Tracker
-
-
-def _numpy(x) -> np.ndarray:
-    return x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
 
 
 @HOOKS.register_module()
@@ -23,8 +20,11 @@ class TrackerHook(Hook):
     its boxes: the id of the track a box belongs to, or -1 for a box the tracker does not use
     (below the score thresholds, suppressed by NMS, or of an untracked class), and
     ``track_scores`` (K,): the score of that box's track (the tracking submission's
-    ``tracking_score``; 0 where the id is -1). The tracker reads an optional ``sigmas`` field of
-    the predictions (the predicted uncertainty of the boxes, see ``Tracker.centre_sigmas``).
+    ``tracking_score``; 0 where the id is -1). With ``use_sigmas`` the tracker also reads the
+    predictions' ``sigmas`` (the predicted uncertainty of the boxes, e.g. DORT's, see
+    ``Tracker.centre_sigmas``) in place of its range-dependent noise model; off by default, since
+    per-box sigmas did not beat the tuned range model even when they were the true noise
+    (docs/results.md, the tracker section).
     The official tracking records (``tracking_id``, ``tracking_name``, ``tracking_score`` and the global box
     fields) of the tracked boxes are kept in :attr:`results` and written to ``out_file`` after the
     test epoch when one is given.
@@ -35,17 +35,19 @@ class TrackerHook(Hook):
     Args:
         tracker: a ``Tracker`` config dict (``TASK_UTILS``) or instance; default settings if None.
         out_file: path of the nuScenes tracking result JSON, or None.
+        use_sigmas: pass the predictions' ``sigmas`` to the tracker.
     """
 
     priority = 40  # before hooks that read the tracked predictions
 
-    def __init__(self, tracker=None, out_file=None):
+    def __init__(self, tracker=None, out_file=None, use_sigmas: bool = False):
         if tracker is None:
             tracker = Tracker()
         elif isinstance(tracker, dict):
             tracker = TASK_UTILS.build({"type": "Tracker", **tracker})
         self.tracker = tracker
         self.out_file = out_file
+        self.use_sigmas = bool(use_sigmas)
         self.results = {}
 
     def before_test(self, runner):
@@ -69,16 +71,16 @@ class TrackerHook(Hook):
         Returns:
             the tracker's output for the frame (see :meth:`Tracker.update`).
         """
-        ego2global = _numpy(meta["ego2global"]).astype(np.float64)
-        scores = _numpy(pred["scores"])
+        ego2global = to_numpy(meta["ego2global"]).astype(np.float64)
+        scores = to_numpy(pred["scores"])
         out = self.tracker.update(dict(
             sample_token=meta["sample_token"], scene_token=meta["scene_token"],
             timestamp=int(meta["timestamp"]), ego2global=ego2global,
-            boxes=_numpy(pred["boxes"]), scores=scores, labels=_numpy(pred["labels"]),
-            sigmas=None if pred.get("sigmas") is None else _numpy(pred["sigmas"])))
+            boxes=to_numpy(pred["boxes"]), scores=scores, labels=to_numpy(pred["labels"]),
+            sigmas=to_numpy(pred["sigmas"]) if self.use_sigmas and pred.get("sigmas") is not None else None))
         ids = np.full(len(scores), -1, dtype=np.int64)
         ids[out["det_indices"]] = out["track_ids"]
-        track_scores = np.zeros(len(scores), dtype=scores.dtype)
+        track_scores = np.zeros(len(scores), dtype=np.float64)  # as the tracking submission holds them
         track_scores[out["det_indices"]] = out["scores"]
         boxes = pred["boxes"]
         on_device = isinstance(boxes, torch.Tensor)

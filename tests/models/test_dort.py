@@ -228,3 +228,27 @@ def test_num_frames_one_refines_from_the_current_frame_alone():
     assert not torch.equal(full_out[0]["boxes"], full_changed[0]["boxes"])
     with pytest.raises(ValueError, match="num_frames"):
         MODELS.build(dort_cfg(num_frames=0))
+
+
+def test_predictions_carry_the_refined_boxes_fused_sigma():
+    torch.manual_seed(0)
+    model = MODELS.build(dort_cfg()).eval()
+    batch = tiny_batch(2)
+    with torch.no_grad():
+        feats = model.extract_feat(batch)
+        out = model.predict(batch, feats)
+        props = model.get_proposals(batch, feats, training=False)
+        boxes, labels, batch_idx, chosen = model.select_proposals(props)
+        _, iterations = model.refine(boxes, batch_idx, feats, batch)
+    last = iterations[-1]
+    # By hand: the fusion weights of the last iteration times its per-frame sigma.
+    from dort_plugin.models.refine_heads.fusion import fusion_weights
+    w = fusion_weights(last["log_sigma"], last["mask"][..., 0], model.refine_head.fusion)
+    expected = (w * last["log_sigma"].exp()).sum(1)
+    for b, order in enumerate(chosen):
+        sig = out[b]["sigmas"]
+        assert sig.shape == out[b]["boxes"].shape
+        torch.testing.assert_close(sig[order], expected[batch_idx == b])
+        rest = torch.ones(len(sig), dtype=torch.bool)
+        rest[order] = False
+        assert torch.isnan(sig[rest]).all() and (sig[order] > 0).all()

@@ -47,9 +47,6 @@ def test_dort_test_track_writes_what_dort_eval_scores(tested):
     assert 0.0 < from_file["tracking"]["amota"] < 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="NuScenesMetric(tracking=True) ranks tracks by the "
-                   "detection 'scores', not the predictions' 'track_scores' (a change in "
-                   "dort_plugin/evaluation)")
 def test_dort_test_track_reports_what_dort_eval_computes(tested):
     summaries, from_file = tested
     for key in ("amota", "amotp", "recall", "motar", "tp", "fp", "fn", "ids"):

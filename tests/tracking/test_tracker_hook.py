@@ -198,9 +198,6 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
         assert sorted(map(str, ids)) == sorted(written)
 
 
-@pytest.mark.xfail(strict=True, reason="NuScenesMetric(tracking=True) ranks tracks by the "
-                   "detection 'scores'; it must read the predictions' 'track_scores' (the "
-                   "tracking submission's tracking_score), a change in dort_plugin/evaluation")
 def test_metric_reads_track_scores_of_tracked_predictions(synthetic_root):
     from dort_plugin.commands.track import sample_order
     from dort_plugin.evaluation.gt import load_split_infos
@@ -225,3 +222,21 @@ def test_metric_reads_track_scores_of_tracked_predictions(synthetic_root):
     metric = NuScenesMetric(tracking=True)
     metric.evaluate(predictions, infos)
     assert metric.summaries["tracking"]["amota"] == pytest.approx(expected["amota"])
+
+
+def test_hook_passes_the_predictions_sigmas_only_when_asked():
+    frames, _ = make_frames(OBJECTS, np.arange(2) * 0.5)
+    for use_sigmas in (False, True):
+        hook = HOOKS.build(dict(type="TrackerHook", use_sigmas=use_sigmas))
+        seen = []
+        original = hook.tracker.update
+        hook.tracker.update = lambda frame: (seen.append(frame["sigmas"]), original(frame))[1]
+        hook.before_test(None)
+        for i, (data_batch, outputs) in enumerate(batches(frames)):
+            for out in outputs:
+                out["sigmas"] = torch.full((len(out["boxes"]), 9), 0.7)
+            hook.after_test_iter(None, i, data_batch, outputs)
+        if use_sigmas:
+            assert all(s is not None and np.allclose(s, 0.7) for s in seen)
+        else:
+            assert seen and all(s is None for s in seen)

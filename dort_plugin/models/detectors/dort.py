@@ -286,7 +286,10 @@ class DORT(BaseDetector):
 
     def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
         """Refined boxes per sample in the feature frame (``bda`` applied), the proposals'
-        ``scores`` and ``labels``; the proposals beyond ``max_proposals`` pass through."""
+        ``scores`` and ``labels``; the proposals beyond ``max_proposals`` pass through.
+        ``sigmas (K, 9)`` is the predicted uncertainty of each refined box's last update
+        (:meth:`RecurrentRefineHead.fused_sigma`; metres and m/s for position and velocity), NaN
+        for the boxes that were not refined (the tracker then uses its own noise model)."""
         feats = feats or self.extract_feat(batch)
         proposals = self.get_proposals(batch, feats, training=False)
         boxes, labels, batch_idx, chosen = self.select_proposals(proposals)
@@ -294,10 +297,14 @@ class DORT(BaseDetector):
         if self.roi_extractor.motion == "gt":
             targets, matched = self.assign_targets(boxes, labels, batch_idx, batch)
             gt_velocity = torch.where(matched[:, None], targets[:, 7:9], boxes[:, 7:9])
-        refined, _ = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
+        refined, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
+        sigma = self.refine_head.fused_sigma(iterations[-1]) if iterations else refined.new_full(refined.shape,
+                                                                                               float("nan"))
         out = []
         for b, (p, order) in enumerate(zip(proposals, chosen)):
             result = {k: v.clone() for k, v in p.items() if k in ("boxes", "scores", "labels")}
             result["boxes"][order] = refined[batch_idx == b].to(result["boxes"])
+            result["sigmas"] = result["boxes"].new_full(result["boxes"].shape, float("nan"))
+            result["sigmas"][order] = sigma[batch_idx == b].to(result["boxes"])
             out.append(result)
         return out

@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
-from .fusion import FUSIONS, fuse_estimates
+from .fusion import FUSIONS, fuse_estimates, fusion_weights
 from .refine_net import DecoupledRefineNet, RefineNet
 
 COSTS = ("concat", "concat_corr")
@@ -112,6 +112,13 @@ class RecurrentRefineHead(nn.Module):
                                    mask=frame_valid[..., None].expand_as(residuals)))
             boxes = refined.detach()
         return boxes, iterations
+
+    def fused_sigma(self, iteration: dict) -> torch.Tensor:
+        """Predicted uncertainty (R, 9) of an iteration's fused update: the per-frame σ averaged
+        with the fusion weights (what the tracker's gating reads as each refined box's sigma)."""
+        valid = iteration["mask"][..., 0]
+        weights = fusion_weights(iteration["log_sigma"], valid, self.fusion)
+        return (weights * iteration["log_sigma"].exp()).sum(dim=1)
 
     def loss(self, iterations, targets: torch.Tensor, matched: torch.Tensor) -> dict:
         """``loss_refine`` summed over iterations (equal weights, paper Sec. 4.3.2) for the
