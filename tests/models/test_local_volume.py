@@ -120,7 +120,7 @@ def test_past_volume_follows_object_and_ego_motion(motion):
 
 
 def test_yaw_aligned_grid_rotates_offsets():
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, align_with_yaw=True)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="yaw")
     box = box_at(10.0, 5.0, 1.0)
     box[0, 6] = math.pi / 2
     pts = ex.grid_points(box).view(3, 3, 3)  # (Y, X, 3) with a single z layer
@@ -137,3 +137,37 @@ def test_gradients_reach_depth_and_context():
     vol.sum().backward()
     assert depth.grad.abs().sum() > 0 and context.grad.abs().sum() > 0
     assert context.grad[0, 1].abs().sum() > 0  # the past frame too
+
+
+def test_exact_cells_keep_the_cell_size_and_centre_a_cell_on_the_box():
+    fit = LocalVolumeRoIExtractor()  # the paper's ranges: 10 m / 0.8 m is not an integer
+    exact = LocalVolumeRoIExtractor(cells="exact")
+    assert fit.grid_shape == (8, 12, 12) and exact.grid_shape == (8, 13, 13)
+    xs = exact.offsets.view(8, 13, 13, 3)[0, 0, :, 0]
+    assert torch.allclose(xs[1:] - xs[:-1], torch.full((12,), 0.8), atol=1e-6)
+    assert xs[6].item() == pytest.approx(0.0, abs=1e-6)  # a cell centred on the box centre
+    zs = exact.offsets.view(8, 13, 13, 3)[:, 0, 0, 2]
+    # 8 cells of 0.8 m centred on the middle (1.0 m) of [-2, 4]: -1.8 ... 3.8
+    assert torch.allclose(zs, 1.0 + 0.8 * (torch.arange(8.0) - 3.5), atol=1e-6)
+
+
+def test_camera_axes_turn_the_grid_to_the_camera_that_sees_the_box():
+    # Two cameras at the origin looking along +x and along +y (OpenCV axes: z forward).
+    def cam(yaw):
+        c, s = math.cos(yaw), math.sin(yaw)
+        forward, left = torch.tensor([c, s, 0.0]), torch.tensor([-s, c, 0.0])
+        t = torch.eye(4)
+        t[:3, 0], t[:3, 1], t[:3, 2] = -left, torch.tensor([0.0, 0.0, -1.0]), forward  # x right, y down
+        return t
+    cams = torch.stack([cam(0.0), cam(math.pi / 2)])[None]                  # (1, N=2, 4, 4)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="camera")
+    ahead, left = box_at(10.0, 1.0, 1.0), box_at(1.0, 10.0, 1.0)
+    pts = ex.grid_points(torch.cat([ahead, left]), cams.expand(2, -1, -1, -1)).view(2, 3, 3, 3)
+    # The box ahead is seen best by the +x camera: the grid's x offset stays along reference x.
+    assert torch.allclose(pts[0, 1, 2], torch.tensor([11.0, 1.0, 1.0]), atol=1e-5)
+    # The box on the left by the +y camera: the grid's x offset (its depth axis) points along +y.
+    assert torch.allclose(pts[1, 1, 2], torch.tensor([1.0, 11.0, 1.0]), atol=1e-5)
+    with pytest.raises(ValueError, match="cam2ref"):
+        ex.grid_points(ahead)
+    with pytest.raises(ValueError, match="axes"):
+        LocalVolumeRoIExtractor(axes="camera_y")

@@ -227,3 +227,39 @@ def test_decoupled_groups_must_split_the_attributes():
         tiny_head(attribute_groups=((0, 1), (1, 2, 3, 4, 5, 6, 7, 8)))
     with pytest.raises(ValueError, match="each exactly once"):
         tiny_head(attribute_groups=((0, 1), (2, 3)))
+
+
+def _fit_height_sign(num_3d_blocks: int) -> float:
+    """Fits a tiny RefineNet to +1 for a blob in the top layer and -1 in the bottom one: the same
+    map once averaged over height, so only 3D blocks can tell them apart. Returns the mean error."""
+    from dort_plugin.models.refine_heads.refine_net import RefineNet
+    torch.manual_seed(0)
+    net = RefineNet(1, block_channels=(4, 4), mlp_channels=(16, 8), code_size=1, spatial_size=(3, 3),
+                    num_3d_blocks=num_3d_blocks)
+    gen = torch.Generator().manual_seed(0)
+    top = torch.rand(64, generator=gen) < 0.5
+    vols = torch.zeros(64, 1, 2, 3, 3)
+    vols[top, 0, 1, 1, 1] = 1.0
+    vols[~top, 0, 0, 1, 1] = 1.0
+    target = top.float() * 2 - 1
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    for _ in range(150):
+        loss = (net(vols)[0][:, 0] - target).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    net.eval()
+    with torch.no_grad():
+        return (net(vols)[0][:, 0] - target).abs().mean().item()
+
+
+def test_3d_blocks_see_the_height_that_averaging_loses():
+    from dort_plugin.models.refine_heads.refine_net import RefineNet
+    net = RefineNet(3, block_channels=(4, 4, 2), spatial_size=(5, 5), num_3d_blocks=2)
+    assert [type(b.conv1).__name__ for b in list(net.blocks3d) + list(net.blocks)] == ["Conv3d", "Conv3d", "Conv2d"]
+    residuals, log_sigma = net(torch.rand(6, 3, 4, 5, 5))
+    assert residuals.shape == log_sigma.shape == (6, 9)
+    assert _fit_height_sign(0) > 0.9  # all-2D: the best it can do is predict 0
+    assert _fit_height_sign(1) < 0.2
+    with pytest.raises(ValueError, match="num_3d_blocks"):
+        RefineNet(3, block_channels=(4,), spatial_size=(5, 5), num_3d_blocks=2)

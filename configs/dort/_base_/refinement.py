@@ -5,7 +5,7 @@
 # paper's [-4, 2] m in camera terms, y down), axis-aligned; the past frames are sampled where the
 # predicted velocity puts the object ('static': ego motion only, 'gt': an ablation).
 roi_extractor = dict(type='LocalVolumeRoIExtractor', xy_range=(-5.0, 5.0), z_range=(-2.0, 4.0),
-                     cell_size=0.8, align_with_yaw=False, motion='pred')
+                     cell_size=0.8, axes='ego', cells='fit', motion='pred')
 # RefineNet blocks 256, 256, 256, 64, 64, 64 and a 4-layer MLP. Fusion of the per-frame estimates:
 # the lower the predicted sigma, the larger the weight (softmax over -sigma); the literal Eq. 9
 # (weights e^sigma) favours the less certain estimate and is kept as fusion='paper'.

@@ -45,13 +45,15 @@ class RecurrentRefineHead(nn.Module):
         attribute_groups: ``None`` (the paper: one RefineNet predicts all 9 residuals) or disjoint
             tuples of attribute indices covering 0..8, each group with its own RefineNet
             (``DecoupledRefineNet``), e.g. ``((0, 1), (2, 3, 4, 5, 6), (7, 8))``.
+        num_3d_blocks: the first RefineNet blocks that are 3D convolutions on the whole volume
+            (the paper's 2D/3D residual convolutions; 0: all 2D after averaging over height).
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
                  mlp_channels=(256, 128, 64), fusion: str = "softmax_neg_sigma",
                  loss_refine=dict(type="LaplacianLoss"), coder=dict(type="BoxResidualCoder"),
                  pooling: str = "flatten", spatial_size=None, cost: str = "concat",
-                 attribute_groups=None):
+                 attribute_groups=None, num_3d_blocks: int = 0):
         super().__init__()
         if cost not in COSTS:
             raise ValueError(f"RecurrentRefineHead: cost must be one of {COSTS}, got {cost!r}")
@@ -61,7 +63,8 @@ class RecurrentRefineHead(nn.Module):
         self.coder = TASK_UTILS.build(coder)
         cost_channels = 2 * in_channels + 1 + (cost == "concat_corr")
         net_args = dict(block_channels=block_channels, mlp_channels=mlp_channels,
-                        code_size=self.coder.code_size, pooling=pooling, spatial_size=spatial_size)
+                        code_size=self.coder.code_size, pooling=pooling, spatial_size=spatial_size,
+                        num_3d_blocks=num_3d_blocks)
         self.net = (RefineNet(cost_channels, **net_args) if attribute_groups is None
                     else DecoupledRefineNet(cost_channels, attribute_groups, **net_args))
         self.fusion = fusion

@@ -2,7 +2,9 @@
 
 The volume is averaged over height into an object BEV feature map, passed through residual blocks
 (channels 256, 256, 256, 64, 64, 64 by default), pooled spatially, and a 4-layer MLP predicts the
-9 residuals and a log-scale ``log σ`` for each.
+9 residuals and a log-scale ``log σ`` for each. The paper's RefineNet uses 2D/3D residual
+convolutions: ``num_3d_blocks`` > 0 makes the first blocks 3D ones on the whole volume, before the
+height is averaged (0, the default, is all-2D: about Z times fewer FLOPs in those blocks).
 
 Pooling: ``'flatten'`` (default) keeps the cells apart, as the fully connected RoI heads of
 two-stage detectors do, so the MLP sees *where* in the local volume the object lies: the position
@@ -26,16 +28,18 @@ POOLINGS = ("flatten", "mean")
 LOG_SIGMA_BOUND = 3.0
 
 class ResidualBlock(nn.Module):
-    """Two 3x3 convolutions with BatchNorm and a (projected when needed) identity shortcut."""
+    """Two 3x3 (3x3x3 with ``dims=3``) convolutions with BatchNorm and a (projected when needed)
+    identity shortcut."""
 
-    def __init__(self, in_channels: int, out_channels: int):
+    def __init__(self, in_channels: int, out_channels: int, dims: int = 2):
         super().__init__()
-        self.conv1 = nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False)
-        self.bn1 = nn.BatchNorm2d(out_channels)
-        self.conv2 = nn.Conv2d(out_channels, out_channels, 3, padding=1, bias=False)
-        self.bn2 = nn.BatchNorm2d(out_channels)
+        conv, norm = (nn.Conv2d, nn.BatchNorm2d) if dims == 2 else (nn.Conv3d, nn.BatchNorm3d)
+        self.conv1 = conv(in_channels, out_channels, 3, padding=1, bias=False)
+        self.bn1 = norm(out_channels)
+        self.conv2 = conv(out_channels, out_channels, 3, padding=1, bias=False)
+        self.bn2 = norm(out_channels)
         self.shortcut = nn.Identity() if in_channels == out_channels else nn.Sequential(
-            nn.Conv2d(in_channels, out_channels, 1, bias=False), nn.BatchNorm2d(out_channels))
+            conv(in_channels, out_channels, 1, bias=False), norm(out_channels))
 
     def forward(self, x):
         y = torch.relu(self.bn1(self.conv1(x)))
@@ -52,22 +56,27 @@ class RefineNet(nn.Module):
         code_size: number of box attributes (9).
         pooling: ``'flatten' | 'mean'``, see the module docstring.
         spatial_size: (Y, X) cells of the BEV map, required by ``pooling='flatten'``.
+        num_3d_blocks: how many of the first blocks are 3D (on the volume, before the height is
+            averaged); the paper's net mixes 2D and 3D blocks.
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
                  mlp_channels=(256, 128, 64), code_size: int = 9, pooling: str = "flatten",
-                 spatial_size=None):
+                 spatial_size=None, num_3d_blocks: int = 0):
         super().__init__()
         if pooling not in POOLINGS:
             raise ValueError(f"RefineNet: pooling must be one of {POOLINGS}, got {pooling!r}")
         if pooling == "flatten" and spatial_size is None:
             raise ValueError("RefineNet: pooling='flatten' needs spatial_size=(Y, X) of the local volume")
+        if not 0 <= int(num_3d_blocks) <= len(block_channels):
+            raise ValueError(f"RefineNet: num_3d_blocks must be in [0, {len(block_channels)}], got {num_3d_blocks}")
         self.pooling = pooling
         blocks, c = [], in_channels
-        for out in block_channels:
-            blocks.append(ResidualBlock(c, out))
+        for k, out in enumerate(block_channels):
+            blocks.append(ResidualBlock(c, out, dims=3 if k < num_3d_blocks else 2))
             c = out
-        self.blocks = nn.Sequential(*blocks)
+        self.blocks3d = nn.Sequential(*blocks[:num_3d_blocks])
+        self.blocks = nn.Sequential(*blocks[num_3d_blocks:])
         if pooling == "flatten":
             c = c * int(spatial_size[0]) * int(spatial_size[1])
         layers = []
@@ -82,7 +91,7 @@ class RefineNet(nn.Module):
         self.code_size = code_size
 
     def forward(self, volume: torch.Tensor):
-        bev = volume.mean(dim=2)                      # average over height: (R, C, Y, X)
+        bev = self.blocks3d(volume).mean(dim=2)       # [3D blocks,] average over height: (R, C, Y, X)
         feat = self.blocks(bev)
         feat = feat.flatten(1) if self.pooling == "flatten" else feat.mean(dim=(2, 3))  # (R, C' [* Y * X])
         out = self.out(self.mlp(feat))

@@ -12,11 +12,20 @@ into that frame's reference and cameras. ``motion`` chooses the velocity: ``'pre
 estimate), ``'static'`` (zero: the assumption of BEVDet4D / BEVDepth) or ``'gt'`` (the matched
 ground-truth velocity; an ablation).
 
-Grid: the paper uses 0.8 m cells over [-5, 5] m horizontally and [-4, 2] m vertically in camera
-terms (y down), i.e. z in [-2, 4] m in our z-up reference frame. Each axis gets
-``round((hi - lo) / cell)`` cells whose centres split the range evenly.
+Grid: the paper uses 0.8 m cells over X, Z in [-5, 5] m and Y in [-4, 2] m in the axes of a camera
+(y down), i.e. z in [-2, 4] m in our z-up reference frame. ``axes`` chooses the horizontal axes:
+``'ego'`` (the reference frame's, the default of the configs), ``'camera'`` (the paper's: each box's
+grid turned to the camera that sees its centre best, the camera's depth axis as the grid's x; the
+vertical stays the reference frame's z, as the rig's cameras are level) or ``'yaw'`` (the box's
+heading). ``cells`` chooses how a range that is not a multiple of the cell size is covered:
+``'fit'`` (the default) splits it into ``round((hi - lo) / cell)`` equal cells (10 m / 0.8 m: 12
+cells of 0.833 m, 6 m: 8 of 0.75 m); ``'exact'`` keeps cells of exactly ``cell`` metres,
+``ceil((hi - lo) / cell)`` of them centred on the range's middle (13 x 13 x 8 cells of 0.8 m over
+10.4 m x 10.4 m x 6.4 m, a cell centred on the box centre).
 """
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -26,12 +35,34 @@ from dort_plugin.structures.camera import project_points
 from .frustum_sampling import sample_lifted_frustum
 
 MOTIONS = ("pred", "static", "gt")
+AXES = ("ego", "camera", "yaw")
+CELLS = ("fit", "exact")
 
 
-def _axis_centres(lo: float, hi: float, cell: float) -> torch.Tensor:
+def _axis_centres(lo: float, hi: float, cell: float, cells: str = "fit") -> torch.Tensor:
+    """Cell centres along one axis of the range [lo, hi] (see the module docstring)."""
+    if cells == "exact":
+        n = max(1, math.ceil((hi - lo) / cell - 1e-6))
+        return 0.5 * (lo + hi) + cell * (torch.arange(n, dtype=torch.float32) - 0.5 * (n - 1))
     n = max(1, round((hi - lo) / cell))
     step = (hi - lo) / n
     return lo + step * (torch.arange(n, dtype=torch.float32) + 0.5)
+
+
+def best_camera_yaw(centres: torch.Tensor, cam2ref: torch.Tensor) -> torch.Tensor:
+    """Heading (R,) in the reference frame of the camera that sees each centre best: the one whose
+    optical axis points closest to the centre (largest cosine in the ground plane).
+
+    Args:
+        centres: (R, 3) box centres.
+        cam2ref: (R, N, 4, 4) each box's sample's cameras (OpenCV axes, z forward).
+    """
+    axis = cam2ref[..., :2, 2]                                              # (R, N, 2) optical axes
+    to_box = centres[:, None, :2] - cam2ref[..., :2, 3]                    # (R, N, 2)
+    cos = (axis * to_box).sum(-1) / (axis.norm(dim=-1) * to_box.norm(dim=-1)).clamp(min=1e-6)
+    best = cos.argmax(dim=1)
+    chosen = axis[torch.arange(len(best), device=best.device), best]
+    return torch.atan2(chosen[:, 1], chosen[:, 0])
 
 
 @MODELS.register_module()
@@ -42,20 +73,21 @@ class LocalVolumeRoIExtractor(nn.Module):
         xy_range: horizontal extent (metres) of the grid around the box centre, both x and y.
         z_range: vertical extent (metres, z up) around the box centre.
         cell_size: grid cell size in metres (paper: 0.8).
-        align_with_yaw: rotate the grid's x/y axes with the box heading (default: axis-aligned
-            with the reference frame, as the paper).
+        axes: the grid's horizontal axes, ``'ego' | 'camera' | 'yaw'`` (see the module docstring;
+            the paper's are the camera's).
+        cells: ``'fit' | 'exact'``, how the ranges are split into cells (module docstring).
         motion: ``'pred' | 'static' | 'gt'``, see the module docstring.
     """
 
-    def __init__(self, xy_range=(-5.0, 5.0), z_range=(-2.0, 4.0), cell_size=0.8,
-                 align_with_yaw=False, motion="pred"):
+    def __init__(self, xy_range=(-5.0, 5.0), z_range=(-2.0, 4.0), cell_size=0.8, axes="ego",
+                 cells="fit", motion="pred"):
         super().__init__()
-        if motion not in MOTIONS:
-            raise ValueError(f"LocalVolumeRoIExtractor: motion must be one of {MOTIONS}, got {motion!r}")
-        self.motion = motion
-        self.align_with_yaw = align_with_yaw
-        xs = _axis_centres(*xy_range, cell_size)
-        zs = _axis_centres(*z_range, cell_size)
+        for name, value, allowed in (("motion", motion, MOTIONS), ("axes", axes, AXES), ("cells", cells, CELLS)):
+            if value not in allowed:
+                raise ValueError(f"LocalVolumeRoIExtractor: {name} must be one of {allowed}, got {value!r}")
+        self.motion, self.axes = motion, axes
+        xs = _axis_centres(*xy_range, cell_size, cells)
+        zs = _axis_centres(*z_range, cell_size, cells)
         gz, gy, gx = torch.meshgrid(zs, xs, xs, indexing="ij")
         self.grid_shape = (len(zs), len(xs), len(xs))  # (Z, Y, X)
         self.register_buffer("offsets", torch.stack([gx, gy, gz], -1).reshape(-1, 3), persistent=False)
@@ -64,14 +96,21 @@ class LocalVolumeRoIExtractor(nn.Module):
     def num_points(self) -> int:
         return self.offsets.shape[0]
 
-    def grid_points(self, boxes: torch.Tensor) -> torch.Tensor:
-        """Grid points (R, P, 3) in the reference frame of boxes (R, 9)."""
+    def grid_points(self, boxes: torch.Tensor, cam2ref: torch.Tensor | None = None) -> torch.Tensor:
+        """Grid points (R, P, 3) in the reference frame of boxes (R, 9); ``axes='camera'`` needs
+        each box's current cameras ``cam2ref`` (R, N, 4, 4)."""
         offsets = self.offsets.to(boxes)
-        if self.align_with_yaw:
-            cos, sin = boxes[:, 6].cos()[:, None], boxes[:, 6].sin()[:, None]
-            ox, oy = offsets[None, :, 0], offsets[None, :, 1]
-            offsets = torch.stack([ox * cos - oy * sin, ox * sin + oy * cos,
-                                   offsets[None, :, 2].expand_as(ox)], -1)
+        if self.axes == "ego":
+            return boxes[:, None, :3] + offsets
+        if self.axes == "camera":
+            if cam2ref is None:
+                raise ValueError("LocalVolumeRoIExtractor(axes='camera') needs the cameras (cam2ref)")
+            heading = best_camera_yaw(boxes[:, :3], cam2ref.to(boxes))
+        else:
+            heading = boxes[:, 6]
+        cos, sin = heading.cos()[:, None], heading.sin()[:, None]                   # (R, 1)
+        ox, oy, oz = offsets[None, :, 0], offsets[None, :, 1], offsets[None, :, 2]  # (1, P)
+        offsets = torch.stack([ox * cos - oy * sin, ox * sin + oy * cos, oz.expand(len(boxes), -1)], -1)
         return boxes[:, None, :3] + offsets
 
     def forward(self, boxes: torch.Tensor, batch_idx: torch.Tensor, frustum: dict, batch: dict,
@@ -100,7 +139,7 @@ class LocalVolumeRoIExtractor(nn.Module):
             return context.new_zeros(0, T, C, *self.grid_shape), torch.zeros(
                 0, T, *self.grid_shape, dtype=torch.bool, device=context.device)
         velocity = self._velocity(boxes, gt_velocity)
-        points = self.grid_points(boxes)                                            # (R, P, 3)
+        points = self.grid_points(boxes, batch["cam2ref"][batch_idx, 0])            # (R, P, 3)
         dt = batch["time_offsets"].to(boxes)[batch_idx]                            # (R, T)
         # Constant velocity: the object sat at p - v * Δt in the current reference frame.
         moved = points[:, None] - dt[:, :, None, None] * torch.cat(
