@@ -31,3 +31,19 @@ def test_empty_inputs_and_bad_distance():
     assert targets.shape == (0, 9) and matched.shape == (0,)
     with pytest.raises(ValueError, match="max_distance"):
         TASK_UTILS.build(dict(type="NearestCenterAssigner", max_distance=0.0))
+
+
+def test_class_aware_radii():
+    # Class 0 matches within 3 m, class 1 within 1 m: the same 2 m offset matches only class 0.
+    assigner = TASK_UTILS.build(dict(type="NearestCenterAssigner", max_distance=(3.0, 1.0)))
+    gt = [torch.tensor([box(0, 0), box(20, 0)])]
+    gt_labels = [torch.tensor([0, 1])]
+    boxes = torch.tensor([box(2, 0), box(22, 0), box(20.5, 0)])
+    targets, matched = assigner.assign(boxes, torch.tensor([0, 1, 1]), torch.zeros(3, dtype=torch.long),
+                                       gt, gt_labels)
+    assert matched.tolist() == [True, False, True]
+    with pytest.raises(ValueError, match="radii for class index 2"):
+        assigner.assign(boxes, torch.tensor([0, 1, 2]), torch.zeros(3, dtype=torch.long), gt,
+                        [torch.tensor([0, 2])])
+    with pytest.raises(ValueError, match="max_distance"):
+        TASK_UTILS.build(dict(type="NearestCenterAssigner", max_distance=(1.0, -1.0)))
