@@ -1,9 +1,9 @@
 # DORT on the CPU-sized BEVDepth of ../bevdepth/bevdepth_r18_2key_synthetic.py (current + 1 past
 # keyframe, 224x400 synthetic images): the proposal detector's model is wrapped whole, and DORT
 # refines its boxes on local volumes sampled from its frustum (32 context channels).
-# Local volumes as the paper (./_base_/refinement.py). The refinement is sized for a CPU budget of
-# minutes (chosen on the val split with benchmarks-style probes, docs/results.md "What made the
-# refinement learn"):
+# Local volumes of the paper's size and cells (./_base_/refinement.py; in the ego axes, see
+# docs/paper_vs_ours.md). The refinement is sized for a CPU budget of minutes (chosen on the val
+# split with benchmarks-style probes, docs/results.md "What made the refinement learn"):
 # - RefineNet with two 32-channel blocks and a wider MLP: 3x faster than the paper's six blocks
 #   at a quarter width, and as good when fitted alone to the detector's proposals;
 # - the beta-NLL Laplacian (LaplacianLoss(beta=1)): with the plain Eq. 8 the net marks the detector's hard

@@ -2,8 +2,8 @@
 # PGD has no frustum: DORT lifts PGD's image features (one 1/16 map, 96 channels) with its own
 # LSSViewTransformer (depth net only, trained by its depth loss on the lidar targets; the BEV
 # grid arguments are unused), bins 2-42 m at 1 m and 32 context channels as the synthetic BEVDepth.
-# Local volumes as the paper; RefineNet at a quarter of the paper's width with the plain Laplacian
-# loss (the CPU-budget tuning of dort_bevdepth_r18_synthetic.py was not repeated for PGD, whose
+# Local volumes of the paper's size (ego axes, docs/paper_vs_ours.md); RefineNet at a quarter of
+# the paper's width with the plain Laplacian loss (the CPU-budget tuning of dort_bevdepth_r18_synthetic.py was not repeated for PGD, whose
 # own depth net DORT trains jointly here). PGD detects on the current frame only; the past frame
 # feeds DORT's cost volumes. Train ../pgd/pgd_r18_synthetic.py first and pass its checkpoint:
 # --cfg-options model.proposal_checkpoint=work_dirs/pgd_r18_synthetic/latest.pth
