@@ -1,9 +1,11 @@
 """LocalVolumeRoIExtractor: behaviours the older tests left open (issue 22)."""
+import math
+
 import pytest
 import torch
 
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
-from test_local_volume import DBINS, STRIDE, box_at, empty_frustum, make_batch, plant
+from test_local_volume import C, D, DBINS, STRIDE, box_at, empty_frustum, forward_camera, h, make_batch, plant, w
 
 
 def two_frame_scene():
@@ -51,3 +53,159 @@ def test_gt_motion_without_a_velocity_is_a_clear_error():
         past_slice("gt", box_at(19.5, 0.0, 1.5))
     with pytest.raises(ValueError, match="motion must be one of"):
         LocalVolumeRoIExtractor(motion="ego")
+
+
+# ---------------------------------------------------------------- grid layout
+def test_default_grid_is_the_papers_axis_aligned_grid():
+    # 10 m / 0.8 m = 12.5 -> 12 cells of 10/12 m; 6 m / 0.8 m = 7.5 -> 8 cells of 0.75 m.
+    ex = LocalVolumeRoIExtractor()
+    assert ex.grid_shape == (8, 12, 12) and ex.num_points == 8 * 12 * 12
+    box = box_at(10.0, 5.0, 1.0)
+    box[0, 6] = 0.7                                            # the heading must not turn the grid
+    pts = ex.grid_points(box).view(8, 12, 12, 3)               # (Z, Y, X, 3)
+    step = 10.0 / 12
+    assert torch.allclose(pts[0, 0, 0], torch.tensor([10.0 - 5 + step / 2, 5.0 - 5 + step / 2, 1.0 - 2 + 0.375]))
+    assert torch.allclose(pts[7, 11, 11], torch.tensor([10.0 + 5 - step / 2, 5.0 + 5 - step / 2, 1.0 + 4 - 0.375]))
+    assert torch.allclose(pts[3, 4, 5], torch.tensor([10.0 - 5 + 5.5 * step, 5.0 - 5 + 4.5 * step, 1.0 - 2 + 3.5 * 0.75]))
+    # The grid is derived from the config, not learned: checkpoints do not carry it.
+    assert dict(ex.state_dict()) == {}
+
+
+def test_yaw_aligned_grid_rotates_every_offset_about_the_box_centre():
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.0, 1.0), cell_size=1.0, align_with_yaw=True)
+    yaw = 0.3
+    box = box_at(10.0, 5.0, 1.0)
+    box[0, 6] = yaw
+    pts = ex.grid_points(box)[0]                               # (P, 3)
+    off = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.0, 1.0), cell_size=1.0).offsets
+    c, s = math.cos(yaw), math.sin(yaw)
+    expected = torch.stack([10.0 + c * off[:, 0] - s * off[:, 1], 5.0 + s * off[:, 0] + c * off[:, 1],
+                            1.0 + off[:, 2]], -1)
+    assert torch.allclose(pts, expected, atol=1e-6)
+
+
+def test_no_boxes_gives_empty_volumes_of_the_right_shape():
+    depth, context = empty_frustum(2)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0)
+    vol, valid = ex(torch.zeros(0, 9), torch.zeros(0, dtype=torch.long), dict(depth=depth, context=context),
+                    make_batch(2), DBINS, STRIDE)
+    assert vol.shape == (0, 2, C, 1, 3, 3) and vol.dtype == context.dtype
+    assert valid.shape == (0, 2, 1, 3, 3) and valid.dtype == torch.bool
+
+
+# ---------------------------------------------------------------- visibility edges
+# A camera whose arithmetic is exact in float64: focal 64, principal point (200, 120), at
+# (0, 0, 1.5) looking along +x. Feature cell (u, v) and depth bin d map back to a reference point.
+EXACT_K = torch.tensor([[64.0, 0.0, 200.0], [0.0, 64.0, 120.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+
+
+def reference_point(u, v, d, dbins=DBINS):
+    """The reference-frame point seen at feature coords (u, v) and depth-bin coord d."""
+    dmin, _, step = dbins
+    z = dmin + (d + 0.5) * step
+    x_cam = ((u + 0.5) * STRIDE - 200.0) / 64.0 * z
+    y_cam = ((v + 0.5) * STRIDE - 120.0) / 64.0 * z
+    return z, -x_cam, 1.5 - y_cam                              # OpenCV camera -> reference axes
+
+
+def one_point_volume(point, frustum, dbins=DBINS, dtype=torch.float64, num_cams=1):
+    """Samples a single-point grid at ``point``; returns (value (C,), valid)."""
+    cam2ref, _ = forward_camera()
+    T = frustum["depth"].shape[1]
+    batch = make_batch(T)
+    batch.update(cam2ref=cam2ref.to(dtype).expand(1, T, num_cams, 4, 4).clone(),
+                 intrinsics=EXACT_K.to(dtype).expand(1, T, num_cams, 3, 3).clone(),
+                 ida=torch.eye(3, dtype=dtype).expand(1, T, num_cams, 3, 3).clone())
+    ex = LocalVolumeRoIExtractor(xy_range=(-0.05, 0.05), z_range=(-0.05, 0.05), cell_size=0.1)
+    box = torch.tensor([[*point, 4.0, 2.0, 1.5, 0.0, 0.0, 0.0]], dtype=dtype)
+    vol, valid = ex(box, torch.tensor([0]), frustum, batch, dbins, STRIDE)
+    return vol[0, 0, :, 0, 0, 0], bool(valid[0, 0, 0, 0, 0])
+
+
+def uniform_frustum(dtype=torch.float64):
+    depth = torch.ones(1, 1, 1, D, h, w, dtype=dtype)
+    context = torch.ones(1, 1, 1, C, h, w, dtype=dtype)
+    return dict(depth=depth, context=context)
+
+
+@pytest.mark.parametrize("u, v, d", [
+    (0, 3, 5), (w - 1, 3, 5), (4, 0, 5), (4, h - 1, 5), (4, 3, 0), (4, 3, D - 1), (w - 1.5, h - 1.5, D - 1.5)])
+def test_points_on_the_edge_of_the_frustum_are_seen(u, v, d):
+    value, valid = one_point_volume(reference_point(u, v, d), uniform_frustum())
+    assert valid and value.tolist() == pytest.approx([1.0] * C)
+
+
+@pytest.mark.parametrize("u, v, d", [
+    (-0.5, 3, 5), (w - 0.5, 3, 5), (4, -0.5, 5), (4, h - 0.5, 5), (4, 3, -0.25), (4, 3, D - 0.5)])
+def test_points_half_a_cell_outside_the_frustum_are_not_seen(u, v, d):
+    # grid_sample would still give them half weight; the extractor calls them unseen instead.
+    value, valid = one_point_volume(reference_point(u, v, d), uniform_frustum())
+    assert not valid and value.abs().max() == 0
+
+
+def test_a_point_nearer_than_one_metre_projects_with_its_own_depth():
+    # Depth bins of 0.25 m from 0: bin 3 stands for 0.875 m. A feature one cell right of the
+    # principal point there sits 0.875 * 16 / 64 = 0.21875 m off the optical axis.
+    near = (0.0, 10.0, 0.25)
+    depth = torch.zeros(1, 1, 1, 40, h, w, dtype=torch.float64)
+    context = torch.zeros(1, 1, 1, C, h, w, dtype=torch.float64)
+    depth[0, 0, 0, 3, 7, 13] = 1.0
+    context[0, 0, 0, 2, 7, 13] = 1.0
+    point = reference_point(13, 7, 3, near)
+    value, valid = one_point_volume(point, dict(depth=depth, context=context), dbins=near)
+    assert valid and value.tolist() == pytest.approx([0.0, 0.0, 1.0])
+
+
+# ---------------------------------------------------------------- cameras, frames, dtypes
+def two_camera_batch(T, cam2ref_1):
+    """Camera 0 is ``forward_camera``; camera 1 has pose ``cam2ref_1``; same intrinsics."""
+    cam2ref, K = forward_camera()
+    batch = make_batch(T)
+    batch["cam2ref"] = torch.stack([cam2ref, cam2ref_1]).expand(1, T, 2, 4, 4).clone()
+    batch["intrinsics"] = K.expand(1, T, 2, 3, 3).clone()
+    batch["ida"] = torch.eye(3).expand(1, T, 2, 3, 3).clone()
+    return batch
+
+
+def test_each_camera_and_frame_is_read_from_its_own_view():
+    # Camera 1 looks backwards (along -x). Frame t, camera n holds a unit feature in channel 2t + n
+    # at its principal point, 19.5 m deep: (19.5, 0, 1.5) for camera 0, (-19.5, 0, 1.5) for camera 1.
+    rear = torch.eye(4)
+    rear[:3, :3] = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    rear[2, 3] = 1.5
+    batch = two_camera_batch(2, rear)
+    depth, context = torch.zeros(1, 2, 2, D, h, w), torch.zeros(1, 2, 2, 4, h, w)
+    for t in range(2):
+        for n in range(2):
+            depth[0, t, n, 18, 7, 12] = 1.0
+            context[0, t, n, 2 * t + n, 7, 12] = 1.0
+    ex = LocalVolumeRoIExtractor(xy_range=(-0.5, 0.5), z_range=(-0.5, 0.5), cell_size=1.0, motion="static")
+    boxes = torch.cat([box_at(19.5, 0.0, 1.5), box_at(-19.5, 0.0, 1.5)])
+    vol, valid = ex(boxes, torch.tensor([0, 0]), dict(depth=depth, context=context), batch, DBINS, STRIDE)
+    assert valid.shape == (2, 2, 1, 1, 1) and valid.all()
+    got = vol[:, :, :, 0, 0, 0]                                # (R, T, C)
+    assert torch.allclose(got, torch.eye(4).view(2, 2, 4).transpose(0, 1), atol=1e-5)
+
+
+def test_a_point_seen_by_two_cameras_gets_their_mean():
+    cam2ref, _ = forward_camera()
+    batch = two_camera_batch(1, cam2ref)                       # two cameras with the same pose
+    depth, context = torch.zeros(1, 1, 2, D, h, w), torch.zeros(1, 1, 2, C, h, w)
+    depth[0, 0, :, 18, 7, 12] = 1.0
+    context[0, 0, 0, 1, 7, 12] = 1.0
+    context[0, 0, 1, 1, 7, 12] = 0.5
+    ex = LocalVolumeRoIExtractor(xy_range=(-0.5, 0.5), z_range=(-0.5, 0.5), cell_size=1.0)
+    vol, valid = ex(box_at(19.5, 0.0, 1.5), torch.tensor([0]), dict(depth=depth, context=context), batch,
+                    DBINS, STRIDE)
+    assert bool(valid.all()) and vol[0, 0, 1, 0, 0, 0].item() == pytest.approx(0.75)
+
+
+def test_float64_matrices_are_converted_to_the_boxes_dtype():
+    # Matrices straight from numpy are float64; the boxes and the frustum are float32.
+    frustum, batch = two_frame_scene()
+    batch = {k: v.double() for k, v in batch.items()}
+    ex = LocalVolumeRoIExtractor(xy_range=(-2.5, 2.5), z_range=(-0.5, 0.5), cell_size=1.0, motion="gt")
+    vol, _ = ex(box_at(19.5, 0.0, 1.5), torch.tensor([0]), frustum, batch, DBINS, STRIDE,
+                gt_velocity=torch.tensor([[4.0, 0.0]], dtype=torch.float64))
+    assert vol.dtype == torch.float32
+    assert vol[0, 1, 1, 0, 2, 2].item() == pytest.approx(1.0, abs=1e-5)
