@@ -114,19 +114,39 @@ def test_laplacian_loss_respects_mask_weights_and_the_per_attribute_mean():
     assert laplacian_loss(pred, log_sigma, target, torch.zeros(3, 2, dtype=torch.bool)).item() == 0.0
 
 
-def test_head_loss_uses_only_matched_rows_and_valid_frames():
+@pytest.mark.parametrize("weights, beta", [(None, 0.0), ([2.0, 1, 1, 1, 1, 1, 1, 1, 1], 0.5)])
+def test_head_loss_uses_only_matched_rows_and_valid_frames(weights, beta):
+    head = RecurrentRefineHead(in_channels=3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(5, 5),
+                               loss_weights=weights, loss_beta=beta)
+    g = torch.Generator().manual_seed(1)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3)
+    targets = boxes.clone()
+    targets[:, 0] += torch.tensor([1.0, 100.0, -0.5])      # row 1 is not matched: must not count
+    matched = torch.tensor([True, False, True])
+    mask = torch.tensor([[True, False]] * 3)[..., None].expand(3, 2, 9)   # the past frame is invalid
+    iterations = [dict(boxes=boxes, residuals=torch.randn(3, 2, 9, generator=g),
+                       log_sigma=torch.randn(3, 2, 9, generator=g) * 0.3, mask=mask) for _ in range(2)]
+    loss = head.loss(iterations, targets, matched)["loss_refine"]
+    # Only rows 0 and 2, frame 0; the coder's target residual is (targets - boxes) in x, 0 elsewhere.
+    rows = [0, 2]
+    expected = sum(hand_laplacian(it["residuals"][rows, :1], it["log_sigma"][rows, :1],
+                                  (targets - boxes)[rows, None], torch.ones(2, 1, 9, dtype=torch.bool),
+                                  weights or [1.0] * 9, beta) for it in iterations)
+    assert loss.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_head_loss_without_matches_is_a_connected_zero():
     head = head_with_constant_residual(torch.zeros(9))
-    proposals = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 2)
-    targets = proposals.clone()
-    targets[0, 0] += 1.0          # matched: 1 m off in x
-    targets[1, 0] += 100.0        # unmatched: must not count
-    _, its = head(proposals, lambda b: torch.rand(2, 2, 3, 1, 5, 5), torch.tensor([[0.0, 0.5]] * 2),
-                  torch.tensor([[True, False]] * 2), num_iters=2)
-    loss = head.loss(its, targets, torch.tensor([True, False]))["loss_refine"]
-    # Residual 0 and log σ 0 in both iterations: sqrt2 * |0 - 1| for x, 0 elsewhere, per iteration.
-    assert loss.item() == pytest.approx(2 * math.sqrt(2), rel=1e-5)
-    none = head.loss(its, targets, torch.tensor([False, False]))["loss_refine"]
-    assert none.item() == 0.0 and none.requires_grad
+    residuals = torch.randn(2, 2, 9, requires_grad=True)
+    iterations = [dict(boxes=torch.zeros(2, 9), residuals=residuals, log_sigma=torch.zeros(2, 2, 9),
+                       mask=torch.ones(2, 2, 9, dtype=torch.bool))]
+    none = head.loss(iterations, torch.zeros(2, 9), torch.zeros(2, dtype=torch.bool))["loss_refine"]
+    assert none.item() == 0.0
+    none.backward()                                        # connected, but teaches nothing
+    assert torch.equal(residuals.grad, torch.zeros(2, 2, 9))
+    # A batch without proposals: no iterations at all, still a tensor.
+    empty = head.loss([], torch.zeros(0, 9), torch.zeros(0, dtype=torch.bool))["loss_refine"]
+    assert isinstance(empty, torch.Tensor) and empty.item() == 0.0
 
 
 # ---------------------------------------------------------------- fusion and nets
