@@ -49,7 +49,7 @@ def test_gt_motion_uses_the_given_velocity_not_the_box_velocity():
 
 
 def test_gt_motion_without_a_velocity_is_a_clear_error():
-    with pytest.raises(ValueError, match="needs gt_velocity"):
+    with pytest.raises(ValueError, match=r"LocalVolumeRoIExtractor\(motion='gt'\) needs gt_velocity"):
         past_slice("gt", box_at(19.5, 0.0, 1.5))
     with pytest.raises(ValueError, match="motion must be one of"):
         LocalVolumeRoIExtractor(motion="ego")

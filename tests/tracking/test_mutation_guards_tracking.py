@@ -10,6 +10,10 @@ def test_kalman_defaults_by_hand():
     kf = ConstantVelocityKalman()              # accel 3, pos 0.5, vel 1, init vel 2
     state, cov = kf.initiate(np.array([[1.0, 2.0, 3.0, 4.0]], dtype=np.float32), np.zeros(1, np.int64))
     assert state.dtype == np.float64
+    # The state is the filter's own copy, never a view of the caller's detections.
+    measured = np.array([[1.0, 2.0, 3.0, 4.0]])
+    own, _ = kf.initiate(measured, np.zeros(1, np.int64))
+    assert not np.shares_memory(own, measured)
     np.testing.assert_allclose(cov[0], np.diag([0.25, 1.0 + 4.0]))
     _, pred = kf.predict(state, cov, np.zeros(1, np.int64), 1.0)
     # F P F^T + 9 * [[1/4, 1/2], [1/2, 1]]
@@ -56,7 +60,8 @@ def test_kalman_update_of_a_correlated_covariance_by_hand():
 def test_life_cycle_default_keeps_a_track_for_two_misses():
     life = LifeCycle()
     tracks = life.birth(np.array([3]), np.zeros((1, 4)), np.zeros((1, 2, 2)))
-    assert tracks.labels.dtype == np.int64 and tracks.misses.tolist() == [0]
+    assert tracks.misses.tolist() == [0] and tracks.hits.tolist() == [1]
+    assert tracks.labels.dtype == tracks.misses.dtype == tracks.hits.dtype == tracks.ids.dtype == np.int64
     for expected_misses in (1, 2):
         tracks = life.step(tracks, np.array([False]))
         assert tracks.misses.tolist() == [expected_misses]
@@ -84,3 +89,10 @@ def test_tracks_select_and_extend_keep_every_field_in_step():
     assert both.ids.tolist() == [2, 1, 2] and both.hits.tolist() == [6, 5, 6] and both.state.shape == (3, 4)
     empty = Tracks()
     assert len(empty) == 0 and empty.state.shape == (0, 4) and empty.cov.shape == (0, 2, 2)
+
+
+def test_track_ids_are_never_reused():
+    life = LifeCycle()
+    assert life.new_ids(2).tolist() == [0, 1]
+    assert life.birth(np.array([0, 0]), np.zeros((2, 4)), np.zeros((2, 2, 2))).ids.tolist() == [2, 3]
+    assert life.new_ids(0).tolist() == [] and life.new_ids(1).tolist() == [4]
