@@ -6,7 +6,8 @@ import torch
 
 from dort_plugin.models.refine_heads import (RecurrentRefineHead, fusion_weights, laplacian_loss,
                                              sequence_laplacian_loss)
-from dort_plugin.models.refine_heads.refine_net import DecoupledRefineNet
+from dort_plugin.models.refine_heads.refine_net import DecoupledRefineNet, RefineNet, ResidualBlock
+from test_refine_head import tiny_head
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
 from test_local_volume import DBINS, STRIDE, box_at
 from test_mutation_guards_local_volume import two_frame_scene
@@ -163,3 +164,115 @@ def test_decoupled_net_describes_its_groups_and_keeps_no_derived_state():
     assert not [k for k in net.state_dict() if not k.startswith("nets.")]
     with pytest.raises(ValueError, match=r"the 9 attributes 0\.\.8, each exactly once"):
         DecoupledRefineNet(5, ((0, 1),), spatial_size=(3, 3))
+
+
+# ---------------------------------------------------------------- RefineNet and the head's plumbing
+def test_log_sigma_is_squashed_smoothly_into_its_bound():
+    from dort_plugin.models.refine_heads.refine_net import LOG_SIGMA_BOUND
+    net = RefineNet(3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(3, 3))
+    with torch.no_grad():
+        net.out.bias[:9] = 0.25
+        net.out.bias[9:] = torch.tensor([1.5, 100.0, -100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    residuals, log_sigma = net.eval()(torch.rand(2, 3, 2, 3, 3))
+    assert torch.allclose(residuals, torch.full((2, 9), 0.25))      # the residuals are not squashed
+    assert log_sigma[0, 0].item() == pytest.approx(LOG_SIGMA_BOUND * math.tanh(1.5 / LOG_SIGMA_BOUND))
+    assert log_sigma[0, 1].item() == pytest.approx(LOG_SIGMA_BOUND) and LOG_SIGMA_BOUND == 3.0
+    assert log_sigma[0, 2].item() == pytest.approx(-LOG_SIGMA_BOUND)
+
+
+def test_a_new_refine_net_predicts_no_correction_and_unit_sigma():
+    net = RefineNet(3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(3, 3))
+    residuals, log_sigma = net(torch.rand(2, 3, 2, 3, 3))
+    assert torch.equal(residuals, torch.zeros(2, 9)) and torch.equal(log_sigma, torch.zeros(2, 9))
+
+
+def test_pooling_sets_what_the_mlp_sees():
+    flat = RefineNet(3, block_channels=(4, 6), mlp_channels=(8, 8, 8), spatial_size=(3, 5))
+    mean = RefineNet(3, block_channels=(4, 6), mlp_channels=(8, 8, 8), pooling="mean")
+    assert flat.mlp[0].in_features == 6 * 3 * 5 and mean.mlp[0].in_features == 6
+    assert [m.out_features for m in flat.mlp if isinstance(m, torch.nn.Linear)] == [8, 8, 8]
+    assert flat.out.out_features == 18
+    # Height is averaged first: permuting the Z layers changes nothing.
+    vol = torch.rand(2, 3, 4, 3, 5)
+    with torch.no_grad():
+        for p in flat.parameters():
+            p.normal_()
+        flat.eval()
+        assert torch.allclose(flat(vol)[0], flat(vol.flip(2))[0], atol=1e-5)
+        assert not torch.allclose(flat(vol)[0], flat(vol.flip(3))[0], atol=1e-3)
+    with pytest.raises(ValueError, match="pooling must be one of"):
+        RefineNet(3, pooling="max")
+    with pytest.raises(ValueError, match=r"needs spatial_size=\(Y, X\)"):
+        RefineNet(3)
+
+
+def test_residual_block_is_two_conv_bn_and_a_shortcut():
+    same, wider = ResidualBlock(4, 4), ResidualBlock(4, 6)
+    assert isinstance(same.shortcut, torch.nn.Identity) and isinstance(wider.shortcut, torch.nn.Sequential)
+    assert same.conv1.kernel_size == (3, 3) and same.conv1.padding == (1, 1) and same.conv1.bias is None
+    x = torch.randn(2, 4, 5, 5)
+    for block in (same, wider):
+        with torch.no_grad():
+            for bn in (m for m in block.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+                bn.running_mean.normal_()
+                bn.running_var.uniform_(0.5, 2.0)
+        block.eval()
+        y = torch.relu(block.bn1(block.conv1(x)))
+        expected = torch.relu(block.bn2(block.conv2(y)) + block.shortcut(x))
+        assert torch.allclose(block(x), expected)
+        assert block(x).shape == (2, block.conv2.out_channels, 5, 5) and block(x).min() >= 0
+
+
+class FixedEstimates(torch.nn.Module):
+    """Stands in for RefineNet: returns the given per-(box, frame) residuals and log σ."""
+
+    def __init__(self, residuals, log_sigma):
+        super().__init__()
+        self.residuals, self.log_sigma = residuals, log_sigma
+        self.seen = []
+
+    def forward(self, cost):
+        self.seen.append(cost)
+        return self.residuals.flatten(0, 1), self.log_sigma.flatten(0, 1)
+
+
+@pytest.mark.parametrize("fusion", ["softmax_neg_sigma", "paper"])
+def test_refine_once_fuses_the_valid_frames_with_the_configured_rule(fusion):
+    head = RecurrentRefineHead(in_channels=2, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(3, 3),
+                               fusion=fusion)
+    residuals = torch.zeros(1, 3, 9)
+    residuals[0, :, 0] = torch.tensor([1.0, 3.0, 50.0])      # frame 2 is invalid: must not count
+    log_sigma = torch.zeros(1, 3, 9)
+    log_sigma[0, :, 0] = torch.log(torch.tensor([0.5, 2.0, 0.1]))
+    head.net = FixedEstimates(residuals, log_sigma)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]])
+    per_frame, per_frame_sigma, refined = head.refine_once(boxes, torch.rand(1, 3, 2, 2, 3, 3),
+                                                           torch.tensor([[0.0, 0.5, 1.0]]),
+                                                           torch.tensor([[True, True, False]]))
+    assert torch.equal(per_frame, residuals) and torch.equal(per_frame_sigma, log_sigma)
+    e0, e1 = (math.exp(-0.5), math.exp(-2.0)) if fusion == "softmax_neg_sigma" else (math.exp(0.5), math.exp(2.0))
+    assert refined[0, 0].item() == pytest.approx(10.0 + (e0 + 3 * e1) / (e0 + e1), rel=1e-6)
+    assert torch.allclose(refined[0, 1:], boxes[0, 1:])
+
+
+def test_head_forward_keeps_the_current_frame_valid_and_the_callers_mask():
+    head = head_with_constant_residual(torch.zeros(9))
+    valid = torch.tensor([[False, True]])
+    _, its = head(torch.zeros(1, 9) + 1.0, lambda b: torch.rand(1, 2, 3, 1, 5, 5), torch.tensor([[0.0, 0.5]]),
+                  valid, num_iters=1)
+    assert its[0]["mask"][0, :, 0].tolist() == [True, True]
+    assert valid.tolist() == [[False, True]]                  # not modified in place
+    final, none = head(torch.zeros(0, 9), lambda b: pytest.fail("nothing to extract"),
+                       torch.zeros(0, 2), torch.zeros(0, 2, dtype=torch.bool))
+    assert final.shape == (0, 9) and none == []
+
+
+def test_concat_cost_volume_is_current_past_and_dt():
+    head = tiny_head()
+    vols = torch.rand(2, 3, 4, 2, 5, 5)
+    cost = head.cost_volumes(vols, torch.tensor([[0.0, 0.5, 1.0], [0.0, 0.4, 0.9]])).view(2, 3, 9, 2, 5, 5)
+    assert head.net.blocks[0].conv1.in_channels == 2 * 4 + 1
+    for t in range(3):
+        assert torch.equal(cost[:, t, :4], vols[:, 0]) and torch.equal(cost[:, t, 4:8], vols[:, t])
+    assert torch.equal(cost[1, 2, 8], torch.full((2, 5, 5), 0.9))
+    assert tiny_head(cost="concat_corr").net.blocks[0].conv1.in_channels == 2 * 4 + 2
