@@ -3,8 +3,9 @@ import math
 
 import pytest
 import torch
+import torch.nn.functional as F
 
-from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
+from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor, sample_lifted_frustum
 from test_local_volume import C, D, DBINS, STRIDE, box_at, empty_frustum, forward_camera, h, make_batch, plant, w
 
 
@@ -173,18 +174,37 @@ def test_each_camera_and_frame_is_read_from_its_own_view():
     rear = torch.eye(4)
     rear[:3, :3] = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
     rear[2, 3] = 1.5
-    batch = two_camera_batch(2, rear)
-    depth, context = torch.zeros(1, 2, 2, D, h, w), torch.zeros(1, 2, 2, 4, h, w)
-    for t in range(2):
+    T = 3
+    batch = two_camera_batch(T, rear)
+    depth, context = torch.zeros(1, T, 2, D, h, w), torch.zeros(1, T, 2, 2 * T, h, w)
+    for t in range(T):
         for n in range(2):
             depth[0, t, n, 18, 7, 12] = 1.0
             context[0, t, n, 2 * t + n, 7, 12] = 1.0
     ex = LocalVolumeRoIExtractor(xy_range=(-0.5, 0.5), z_range=(-0.5, 0.5), cell_size=1.0, motion="static")
     boxes = torch.cat([box_at(19.5, 0.0, 1.5), box_at(-19.5, 0.0, 1.5)])
     vol, valid = ex(boxes, torch.tensor([0, 0]), dict(depth=depth, context=context), batch, DBINS, STRIDE)
-    assert valid.shape == (2, 2, 1, 1, 1) and valid.all()
+    assert valid.shape == (2, T, 1, 1, 1) and valid.all()
     got = vol[:, :, :, 0, 0, 0]                                # (R, T, C)
-    assert torch.allclose(got, torch.eye(4).view(2, 2, 4).transpose(0, 1), atol=1e-5)
+    expected = torch.eye(2 * T).view(T, 2, 2 * T).transpose(0, 1)   # box n, frame t: channel 2t + n
+    assert torch.allclose(got, expected, atol=1e-5)
+
+
+def test_sampling_at_the_far_corners_stays_inside_the_maps():
+    # Corners half a cell beyond the last row/column/bin of the last view must read zeros, not
+    # the next view's memory (or past the end of it).
+    g = torch.Generator().manual_seed(3)
+    depth, context = torch.rand(2, D, h, w, generator=g), torch.rand(2, C, h, w, generator=g)
+    coords = torch.tensor([[w - 0.5, h - 0.5, D - 0.5], [w - 0.75, h - 1.0, D - 1.0], [-0.5, -0.5, -0.5]])
+    view = torch.tensor([1, 1, 0])
+    ours = sample_lifted_frustum(depth, context, view, coords)
+    volume = depth[:, None] * context[:, :, None]
+    grid = torch.stack([2 * coords[:, 0] / (w - 1) - 1, 2 * coords[:, 1] / (h - 1) - 1,
+                        2 * coords[:, 2] / (D - 1) - 1], -1)
+    ref = torch.stack([F.grid_sample(volume[view[i]][None], grid[i].view(1, 1, 1, 1, 3), align_corners=True,
+                                     padding_mode="zeros").view(C) for i in range(3)])
+    assert torch.allclose(ours, ref, atol=1e-6)
+    assert ours[1].abs().sum() > 0
 
 
 def test_a_point_seen_by_two_cameras_gets_their_mean():
