@@ -4,8 +4,8 @@ import math
 import pytest
 import torch
 
-from dort_plugin.models.refine_heads import (RecurrentRefineHead, fusion_weights, laplacian_loss,
-                                             sequence_laplacian_loss)
+from dort_plugin.models.refine_heads import (BoxResidualCoder, RecurrentRefineHead, fusion_weights,
+                                             laplacian_loss, sequence_laplacian_loss)
 from dort_plugin.models.refine_heads.refine_net import DecoupledRefineNet, RefineNet, ResidualBlock
 from test_refine_head import tiny_head
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
@@ -276,3 +276,41 @@ def test_concat_cost_volume_is_current_past_and_dt():
         assert torch.equal(cost[:, t, :4], vols[:, 0]) and torch.equal(cost[:, t, 4:8], vols[:, t])
     assert torch.equal(cost[1, 2, 8], torch.full((2, 5, 5), 0.9))
     assert tiny_head(cost="concat_corr").net.blocks[0].conv1.in_channels == 2 * 4 + 2
+
+
+def test_head_builds_its_refine_net_from_its_arguments():
+    head = RecurrentRefineHead(in_channels=3, block_channels=(4, 6), mlp_channels=(8, 7, 5), pooling="mean")
+    assert [b.conv2.out_channels for b in head.net.blocks] == [4, 6]
+    assert [m.out_features for m in head.net.mlp if isinstance(m, torch.nn.Linear)] == [8, 7, 5]
+    assert head.net.pooling == "mean" and head.net.out.out_features == 18
+    assert head.loss_beta == 0.0 and head.fusion == "softmax_neg_sigma"    # the paper's defaults
+    # Time offsets straight from numpy are float64; the cost volume keeps the volumes' dtype.
+    cost = head.cost_volumes(torch.rand(1, 2, 3, 1, 3, 3), torch.tensor([[0.0, 0.5]], dtype=torch.float64))
+    assert cost.dtype == torch.float32
+
+
+def test_mean_pooling_forward_is_translation_invariant():
+    net = RefineNet(3, block_channels=(4,), mlp_channels=(8, 8, 8), pooling="mean")
+    with torch.no_grad():
+        for p in net.parameters():
+            p.normal_()
+        net.eval()
+        vol = torch.zeros(1, 3, 2, 11, 11)
+        vol[..., 4:6, 4:6] = 1.0
+        shifted = torch.roll(vol, shifts=(2, -1), dims=(3, 4))  # the same blob, 3+ cells off the border
+        a, b = net(vol)[0], net(shifted)[0]
+    assert a.shape == (1, 9) and torch.allclose(a, b, atol=1e-5)
+
+
+def test_residual_blocks_have_no_conv_bias_and_a_batchnormed_projection():
+    block = ResidualBlock(4, 6)
+    assert all(m.bias is None for m in block.modules() if isinstance(m, torch.nn.Conv2d))
+    assert isinstance(block.shortcut[1], torch.nn.BatchNorm2d) and block.shortcut[0].kernel_size == (1, 1)
+
+
+def test_decoded_sizes_grow_at_most_tenfold():
+    coder = BoxResidualCoder()
+    boxes = torch.tensor([[0.0, 0.0, 0.0, 2.0, 1.0, 1.5, 0.0, 0.0, 0.0]])
+    residuals = torch.tensor([[0.0, 0.0, 0.0, 5.0, math.log(2.0), -5.0, 0.0, 0.0, 0.0]])
+    sizes = coder.decode(boxes, residuals)[0, 3:6]
+    assert sizes.tolist() == pytest.approx([20.0, 2.0, 1.5 * math.exp(-5.0)], rel=1e-6)
