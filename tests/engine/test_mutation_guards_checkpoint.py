@@ -45,14 +45,15 @@ def test_a_failing_write_keeps_the_previous_file_loadable_and_unchanged(tmp_path
 
 
 def test_a_run_killed_while_saving_resumes_from_the_last_complete_checkpoint(tmp_path, monkeypatch):
-    # Epoch 1 saves epoch_1.pth and latest.pth; the next write (epoch_2.pth) fails half-way.
-    failing_save_after(2, monkeypatch)
+    # Epoch 1 saves epoch_1.pth and latest.pth, epoch 2 saves epoch_2.pth; then its latest.pth
+    # write fails half-way.
+    failing_save_after(3, monkeypatch)
     with pytest.raises(DiskFull):
         Runner(toy_cfg(tmp_path), progress=False).train()
     monkeypatch.undo()
     saved = load_checkpoint(tmp_path / "latest.pth")
     assert saved["meta"]["epoch"] == 1
-    assert not (tmp_path / "epoch_2.pth").exists()
+    assert load_checkpoint(tmp_path / "epoch_2.pth")["meta"]["epoch"] == 2
     epoch_1 = load_checkpoint(tmp_path / "epoch_1.pth")["state_dict"]
     assert saved["state_dict"].keys() == epoch_1.keys()
     assert all(torch.equal(saved["state_dict"][k], epoch_1[k]) for k in epoch_1)
