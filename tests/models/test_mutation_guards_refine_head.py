@@ -1,0 +1,316 @@
+"""RecurrentRefineHead: behaviours the older tests left open (issue 22)."""
+import math
+
+import pytest
+import torch
+
+from dort_plugin.models.refine_heads import (BoxResidualCoder, RecurrentRefineHead, fusion_weights,
+                                             laplacian_loss, sequence_laplacian_loss)
+from dort_plugin.models.refine_heads.refine_net import DecoupledRefineNet, RefineNet, ResidualBlock
+from test_refine_head import tiny_head
+from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
+from test_local_volume import DBINS, STRIDE, box_at
+from test_mutation_guards_local_volume import two_frame_scene
+
+VX = 7  # index of vx in a (9,) box / residual
+
+
+def head_with_constant_residual(residual, spatial_size=(5, 5), in_channels=3):
+    """A head whose RefineNet predicts ``residual`` (9,) with log σ = 0 whatever it is shown."""
+    head = RecurrentRefineHead(in_channels=in_channels, block_channels=(4,), mlp_channels=(8, 8, 8),
+                               spatial_size=spatial_size)
+    with torch.no_grad():
+        head.net.out.bias[:9] = torch.as_tensor(residual, dtype=torch.float32)
+    return head.eval()
+
+
+def test_each_iteration_starts_from_the_previous_refined_boxes():
+    residual = torch.tensor([0.5, -0.25, 0.1, 0.0, 0.0, 0.0, 0.05, 1.0, -0.5])
+    head = head_with_constant_residual(residual)
+    proposals = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 2)
+    given = []
+
+    def extract(b):
+        given.append(b.clone())
+        return torch.rand(b.shape[0], 2, 3, 1, 5, 5)
+    final, its = head(proposals, extract, torch.tensor([[0.0, 0.5]] * 2), torch.ones(2, 2, dtype=torch.bool))
+    assert torch.equal(given[0], proposals)
+    for k in (1, 2):
+        assert torch.equal(given[k], its[k - 1]["refined"])     # all 9 attributes, velocity included
+        assert torch.equal(its[k]["boxes"], its[k - 1]["refined"])
+    # A constant residual adds up over the 3 iterations: vx went 1 -> 2 -> 3 -> 4.
+    assert given[2][:, VX].tolist() == pytest.approx([3.0, 3.0])
+    assert torch.allclose(final[:, :2], torch.tensor([[11.5, 1.25]] * 2))
+    assert torch.allclose(final[:, VX:], torch.tensor([[4.0, -1.5]] * 2))
+    assert torch.equal(final, its[-1]["refined"])
+
+
+def test_the_refined_velocity_moves_the_next_iteration_past_volume():
+    # The proposal says "at rest"; the head corrects vx by +4 m/s. The first iteration's past volume
+    # has the object two cells behind; the second, warped by the refined 4 m/s, has it lined up
+    # (the mechanism by which 'pred' motion improves over iterations).
+    frustum, batch = two_frame_scene()
+    ex = LocalVolumeRoIExtractor(xy_range=(-2.5, 2.5), z_range=(-0.5, 0.5), cell_size=1.0, motion="pred")
+    residual = torch.zeros(9)
+    residual[VX] = 4.0
+    head = head_with_constant_residual(residual)
+    volumes = []
+
+    def extract(b):
+        vol, _ = ex(b, torch.tensor([0]), frustum, batch, DBINS, STRIDE)
+        volumes.append(vol)
+        return vol
+    with torch.no_grad():
+        head(box_at(19.5, 0.0, 1.5), extract, batch["time_offsets"], torch.ones(1, 2, dtype=torch.bool),
+             num_iters=2)
+    first, second = volumes[0][0, 1, 1, 0], volumes[1][0, 1, 1, 0]     # past frame, channel 1, (Y, X)
+    assert first[2, 0].item() == pytest.approx(1.0, abs=1e-5) and first[2, 2].item() == pytest.approx(0.0)
+    assert second[2, 2].item() == pytest.approx(1.0, abs=1e-5)
+
+
+# ---------------------------------------------------------------- the loss over iterations
+def hand_laplacian(pred, log_sigma, target, mask, weights, beta):
+    """Eq. 8 term by term in plain Python: sum over attributes of the mean over included entries."""
+    total = 0.0
+    for a in range(len(weights)):
+        terms = [(math.sqrt(2) * math.exp(-s) * abs(p - t) + s) * math.exp(beta * s)
+                 for p, s, t, m in zip(pred[..., a].flatten().tolist(), log_sigma[..., a].flatten().tolist(),
+                                       target[..., a].flatten().tolist(), mask[..., a].flatten().tolist())
+                 if m and math.isfinite(t)]
+        total += weights[a] * (sum(terms) / max(len(terms), 1))
+    return total
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.5])
+def test_sequence_loss_is_the_sum_of_the_per_iteration_losses(beta):
+    g = torch.Generator().manual_seed(0)
+    boxes = [torch.randn(3, 2, generator=g) for _ in range(2)]
+    goal = torch.tensor([[1.0, float("nan")], [0.5, 2.0], [-1.0, 0.0]])
+    iterations = []
+    for b in boxes:
+        mask = torch.tensor([[True, False], [True, True], [False, True]])[:, :, None].expand(3, 2, 2)
+        iterations.append(dict(boxes=b, residuals=torch.randn(3, 2, 2, generator=g),
+                               log_sigma=torch.randn(3, 2, 2, generator=g) * 0.5, mask=mask))
+    weights = [2.0, 0.5]
+    loss = sequence_laplacian_loss(iterations, lambda b: goal - b, weights, beta)
+    expected = sum(hand_laplacian(it["residuals"], it["log_sigma"], (goal - it["boxes"])[:, None].expand(3, 2, 2),
+                                  it["mask"], weights, beta) for it in iterations)
+    assert loss.item() == pytest.approx(expected, rel=1e-5)
+    # The defaults: no attribute weights, beta = 0 (the paper's Eq. 8).
+    plain = sum(hand_laplacian(it["residuals"], it["log_sigma"], (goal - it["boxes"])[:, None].expand(3, 2, 2),
+                               it["mask"], [1.0, 1.0], 0.0) for it in iterations)
+    assert sequence_laplacian_loss(iterations, lambda b: goal - b).item() == pytest.approx(plain, rel=1e-5)
+    assert sequence_laplacian_loss([], lambda b: goal - b) == 0
+
+
+def test_laplacian_loss_respects_mask_weights_and_the_per_attribute_mean():
+    pred = torch.tensor([[1.0, 0.0], [3.0, 1.0], [0.0, 0.0]])
+    target = torch.zeros(3, 2)
+    log_sigma = torch.zeros(3, 2)
+    mask = torch.tensor([[True, True], [True, False], [False, False]])
+    # attribute 0: mean of sqrt2 * 1 and sqrt2 * 3 over 2 entries; attribute 1: sqrt2 * 0 over 1.
+    assert laplacian_loss(pred, log_sigma, target, mask).item() == pytest.approx(2 * math.sqrt(2))
+    assert laplacian_loss(pred, log_sigma, target, mask, weights=[0.5, 3.0]).item() == pytest.approx(math.sqrt(2))
+    # Nothing included: zero, not NaN.
+    assert laplacian_loss(pred, log_sigma, target, torch.zeros(3, 2, dtype=torch.bool)).item() == 0.0
+
+
+@pytest.mark.parametrize("weights, beta", [(None, 0.0), ([2.0, 1, 1, 1, 1, 1, 1, 1, 1], 0.5)])
+def test_head_loss_uses_only_matched_rows_and_valid_frames(weights, beta):
+    head = RecurrentRefineHead(in_channels=3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(5, 5),
+                               loss_weights=weights, loss_beta=beta)
+    g = torch.Generator().manual_seed(1)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3)
+    targets = boxes.clone()
+    targets[:, 0] += torch.tensor([1.0, 100.0, -0.5])      # row 1 is not matched: must not count
+    matched = torch.tensor([True, False, True])
+    mask = torch.tensor([[True, False]] * 3)[..., None].expand(3, 2, 9)   # the past frame is invalid
+    iterations = [dict(boxes=boxes, residuals=torch.randn(3, 2, 9, generator=g),
+                       log_sigma=torch.randn(3, 2, 9, generator=g) * 0.3, mask=mask) for _ in range(2)]
+    loss = head.loss(iterations, targets, matched)["loss_refine"]
+    # Only rows 0 and 2, frame 0; the coder's target residual is (targets - boxes) in x, 0 elsewhere.
+    rows = [0, 2]
+    expected = sum(hand_laplacian(it["residuals"][rows, :1], it["log_sigma"][rows, :1],
+                                  (targets - boxes)[rows, None], torch.ones(2, 1, 9, dtype=torch.bool),
+                                  weights or [1.0] * 9, beta) for it in iterations)
+    assert loss.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_head_loss_without_matches_is_a_connected_zero():
+    head = head_with_constant_residual(torch.zeros(9))
+    residuals = torch.randn(2, 2, 9, requires_grad=True)
+    iterations = [dict(boxes=torch.zeros(2, 9), residuals=residuals, log_sigma=torch.zeros(2, 2, 9),
+                       mask=torch.ones(2, 2, 9, dtype=torch.bool))]
+    none = head.loss(iterations, torch.zeros(2, 9), torch.zeros(2, dtype=torch.bool))["loss_refine"]
+    assert none.item() == 0.0
+    none.backward()                                        # connected, but teaches nothing
+    assert torch.equal(residuals.grad, torch.zeros(2, 2, 9))
+    # A batch without proposals: no iterations at all, still a tensor.
+    empty = head.loss([], torch.zeros(0, 9), torch.zeros(0, dtype=torch.bool))["loss_refine"]
+    assert isinstance(empty, torch.Tensor) and empty.item() == 0.0
+
+
+# ---------------------------------------------------------------- fusion and nets
+def test_unknown_fusion_mode_is_a_clear_error():
+    with pytest.raises(ValueError, match=r"fusion mode must be one of \('softmax_neg_sigma'"):
+        fusion_weights(torch.zeros(1, 2, 1), torch.ones(1, 2, dtype=torch.bool), "mean")
+
+
+def test_decoupled_net_describes_its_groups_and_keeps_no_derived_state():
+    net = DecoupledRefineNet(5, ((7, 8), (0, 1, 2, 3, 4, 5, 6)), block_channels=(4,), mlp_channels=(8, 8, 8),
+                             spatial_size=(3, 3))
+    assert net.groups == [(7, 8), (0, 1, 2, 3, 4, 5, 6)] and net.code_size == 9
+    # The column order follows from the config: checkpoints hold only the two nets' weights.
+    assert not [k for k in net.state_dict() if not k.startswith("nets.")]
+    with pytest.raises(ValueError, match=r"the 9 attributes 0\.\.8, each exactly once"):
+        DecoupledRefineNet(5, ((0, 1),), spatial_size=(3, 3))
+
+
+# ---------------------------------------------------------------- RefineNet and the head's plumbing
+def test_log_sigma_is_squashed_smoothly_into_its_bound():
+    from dort_plugin.models.refine_heads.refine_net import LOG_SIGMA_BOUND
+    net = RefineNet(3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(3, 3))
+    with torch.no_grad():
+        net.out.bias[:9] = 0.25
+        net.out.bias[9:] = torch.tensor([1.5, 100.0, -100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    residuals, log_sigma = net.eval()(torch.rand(2, 3, 2, 3, 3))
+    assert torch.allclose(residuals, torch.full((2, 9), 0.25))      # the residuals are not squashed
+    assert log_sigma[0, 0].item() == pytest.approx(LOG_SIGMA_BOUND * math.tanh(1.5 / LOG_SIGMA_BOUND))
+    assert log_sigma[0, 1].item() == pytest.approx(LOG_SIGMA_BOUND) and LOG_SIGMA_BOUND == 3.0
+    assert log_sigma[0, 2].item() == pytest.approx(-LOG_SIGMA_BOUND)
+
+
+def test_a_new_refine_net_predicts_no_correction_and_unit_sigma():
+    net = RefineNet(3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(3, 3))
+    residuals, log_sigma = net(torch.rand(2, 3, 2, 3, 3))
+    assert torch.equal(residuals, torch.zeros(2, 9)) and torch.equal(log_sigma, torch.zeros(2, 9))
+
+
+def test_pooling_sets_what_the_mlp_sees():
+    flat = RefineNet(3, block_channels=(4, 6), mlp_channels=(8, 8, 8), spatial_size=(3, 5))
+    mean = RefineNet(3, block_channels=(4, 6), mlp_channels=(8, 8, 8), pooling="mean")
+    assert flat.mlp[0].in_features == 6 * 3 * 5 and mean.mlp[0].in_features == 6
+    assert [m.out_features for m in flat.mlp if isinstance(m, torch.nn.Linear)] == [8, 8, 8]
+    assert flat.out.out_features == 18
+    # Height is averaged first: permuting the Z layers changes nothing.
+    vol = torch.rand(2, 3, 4, 3, 5)
+    with torch.no_grad():
+        for p in flat.parameters():
+            p.normal_()
+        flat.eval()
+        assert torch.allclose(flat(vol)[0], flat(vol.flip(2))[0], atol=1e-5)
+        assert not torch.allclose(flat(vol)[0], flat(vol.flip(3))[0], atol=1e-3)
+    with pytest.raises(ValueError, match="pooling must be one of"):
+        RefineNet(3, pooling="max")
+    with pytest.raises(ValueError, match=r"needs spatial_size=\(Y, X\)"):
+        RefineNet(3)
+
+
+def test_residual_block_is_two_conv_bn_and_a_shortcut():
+    same, wider = ResidualBlock(4, 4), ResidualBlock(4, 6)
+    assert isinstance(same.shortcut, torch.nn.Identity) and isinstance(wider.shortcut, torch.nn.Sequential)
+    assert same.conv1.kernel_size == (3, 3) and same.conv1.padding == (1, 1) and same.conv1.bias is None
+    x = torch.randn(2, 4, 5, 5)
+    for block in (same, wider):
+        with torch.no_grad():
+            for bn in (m for m in block.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+                bn.running_mean.normal_()
+                bn.running_var.uniform_(0.5, 2.0)
+        block.eval()
+        y = torch.relu(block.bn1(block.conv1(x)))
+        expected = torch.relu(block.bn2(block.conv2(y)) + block.shortcut(x))
+        assert torch.allclose(block(x), expected)
+        assert block(x).shape == (2, block.conv2.out_channels, 5, 5) and block(x).min() >= 0
+
+
+class FixedEstimates(torch.nn.Module):
+    """Stands in for RefineNet: returns the given per-(box, frame) residuals and log σ."""
+
+    def __init__(self, residuals, log_sigma):
+        super().__init__()
+        self.residuals, self.log_sigma = residuals, log_sigma
+        self.seen = []
+
+    def forward(self, cost):
+        self.seen.append(cost)
+        return self.residuals.flatten(0, 1), self.log_sigma.flatten(0, 1)
+
+
+@pytest.mark.parametrize("fusion", ["softmax_neg_sigma", "paper"])
+def test_refine_once_fuses_the_valid_frames_with_the_configured_rule(fusion):
+    head = RecurrentRefineHead(in_channels=2, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(3, 3),
+                               fusion=fusion)
+    residuals = torch.zeros(1, 3, 9)
+    residuals[0, :, 0] = torch.tensor([1.0, 3.0, 50.0])      # frame 2 is invalid: must not count
+    log_sigma = torch.zeros(1, 3, 9)
+    log_sigma[0, :, 0] = torch.log(torch.tensor([0.5, 2.0, 0.1]))
+    head.net = FixedEstimates(residuals, log_sigma)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]])
+    per_frame, per_frame_sigma, refined = head.refine_once(boxes, torch.rand(1, 3, 2, 2, 3, 3),
+                                                           torch.tensor([[0.0, 0.5, 1.0]]),
+                                                           torch.tensor([[True, True, False]]))
+    assert torch.equal(per_frame, residuals) and torch.equal(per_frame_sigma, log_sigma)
+    e0, e1 = (math.exp(-0.5), math.exp(-2.0)) if fusion == "softmax_neg_sigma" else (math.exp(0.5), math.exp(2.0))
+    assert refined[0, 0].item() == pytest.approx(10.0 + (e0 + 3 * e1) / (e0 + e1), rel=1e-6)
+    assert torch.allclose(refined[0, 1:], boxes[0, 1:])
+
+
+def test_head_forward_keeps_the_current_frame_valid_and_the_callers_mask():
+    head = head_with_constant_residual(torch.zeros(9))
+    valid = torch.tensor([[False, True]])
+    _, its = head(torch.zeros(1, 9) + 1.0, lambda b: torch.rand(1, 2, 3, 1, 5, 5), torch.tensor([[0.0, 0.5]]),
+                  valid, num_iters=1)
+    assert its[0]["mask"][0, :, 0].tolist() == [True, True]
+    assert valid.tolist() == [[False, True]]                  # not modified in place
+    final, none = head(torch.zeros(0, 9), lambda b: pytest.fail("nothing to extract"),
+                       torch.zeros(0, 2), torch.zeros(0, 2, dtype=torch.bool))
+    assert final.shape == (0, 9) and none == []
+
+
+def test_concat_cost_volume_is_current_past_and_dt():
+    head = tiny_head()
+    vols = torch.rand(2, 3, 4, 2, 5, 5)
+    cost = head.cost_volumes(vols, torch.tensor([[0.0, 0.5, 1.0], [0.0, 0.4, 0.9]])).view(2, 3, 9, 2, 5, 5)
+    assert head.net.blocks[0].conv1.in_channels == 2 * 4 + 1
+    for t in range(3):
+        assert torch.equal(cost[:, t, :4], vols[:, 0]) and torch.equal(cost[:, t, 4:8], vols[:, t])
+    assert torch.equal(cost[1, 2, 8], torch.full((2, 5, 5), 0.9))
+    assert tiny_head(cost="concat_corr").net.blocks[0].conv1.in_channels == 2 * 4 + 2
+
+
+def test_head_builds_its_refine_net_from_its_arguments():
+    head = RecurrentRefineHead(in_channels=3, block_channels=(4, 6), mlp_channels=(8, 7, 5), pooling="mean")
+    assert [b.conv2.out_channels for b in head.net.blocks] == [4, 6]
+    assert [m.out_features for m in head.net.mlp if isinstance(m, torch.nn.Linear)] == [8, 7, 5]
+    assert head.net.pooling == "mean" and head.net.out.out_features == 18
+    assert head.loss_beta == 0.0 and head.fusion == "softmax_neg_sigma"    # the paper's defaults
+    # Time offsets straight from numpy are float64; the cost volume keeps the volumes' dtype.
+    cost = head.cost_volumes(torch.rand(1, 2, 3, 1, 3, 3), torch.tensor([[0.0, 0.5]], dtype=torch.float64))
+    assert cost.dtype == torch.float32
+
+
+def test_mean_pooling_forward_is_translation_invariant():
+    net = RefineNet(3, block_channels=(4,), mlp_channels=(8, 8, 8), pooling="mean")
+    with torch.no_grad():
+        for p in net.parameters():
+            p.normal_()
+        net.eval()
+        vol = torch.zeros(1, 3, 2, 11, 11)
+        vol[..., 4:6, 4:6] = 1.0
+        shifted = torch.roll(vol, shifts=(2, -1), dims=(3, 4))  # the same blob, 3+ cells off the border
+        a, b = net(vol)[0], net(shifted)[0]
+    assert a.shape == (1, 9) and torch.allclose(a, b, atol=1e-5)
+
+
+def test_residual_blocks_have_no_conv_bias_and_a_batchnormed_projection():
+    block = ResidualBlock(4, 6)
+    assert all(m.bias is None for m in block.modules() if isinstance(m, torch.nn.Conv2d))
+    assert isinstance(block.shortcut[1], torch.nn.BatchNorm2d) and block.shortcut[0].kernel_size == (1, 1)
+
+
+def test_decoded_sizes_grow_at_most_tenfold():
+    coder = BoxResidualCoder()
+    boxes = torch.tensor([[0.0, 0.0, 0.0, 2.0, 1.0, 1.5, 0.0, 0.0, 0.0]])
+    residuals = torch.tensor([[0.0, 0.0, 0.0, 5.0, math.log(2.0), -5.0, 0.0, 0.0, 0.0]])
+    sizes = coder.decode(boxes, residuals)[0, 3:6]
+    assert sizes.tolist() == pytest.approx([20.0, 2.0, 1.5 * math.exp(-5.0)], rel=1e-6)
