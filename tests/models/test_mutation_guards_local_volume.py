@@ -73,7 +73,7 @@ def test_default_grid_is_the_papers_axis_aligned_grid():
 
 
 def test_yaw_aligned_grid_rotates_every_offset_about_the_box_centre():
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.0, 1.0), cell_size=1.0, align_with_yaw=True)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.0, 1.0), cell_size=1.0, axes="yaw")
     yaw = 0.3
     box = box_at(10.0, 5.0, 1.0)
     box[0, 6] = yaw

@@ -4,13 +4,24 @@ import math
 import pytest
 import torch
 
-from dort_plugin.models.refine_heads import (BoxResidualCoder, RecurrentRefineHead, fusion_weights,
-                                             laplacian_loss, sequence_laplacian_loss)
+from dort_plugin.models.coders import BoxResidualCoder
+from dort_plugin.models.refine_heads import RecurrentRefineHead, fusion_weights
 from dort_plugin.models.refine_heads.refine_net import DecoupledRefineNet, RefineNet, ResidualBlock
-from test_refine_head import tiny_head
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
+from dort_plugin.registry import MODELS
 from test_local_volume import DBINS, STRIDE, box_at
 from test_mutation_guards_local_volume import two_frame_scene
+from test_refine_head import tiny_head
+
+
+def laplacian_loss(pred, log_sigma, target, mask=None, weights=None, beta=0.0):
+    """The registered loss, built from its config as the head builds it."""
+    return MODELS.build(dict(type="LaplacianLoss", beta=beta, attribute_weights=weights))(pred, log_sigma,
+                                                                                         target, mask)
+
+
+def loss_cfg(weights=None, beta=0.0):
+    return dict(type="LaplacianLoss", beta=beta, attribute_weights=weights)
 
 VX = 7  # index of vx in a (9,) box / residual
 
@@ -83,24 +94,29 @@ def hand_laplacian(pred, log_sigma, target, mask, weights, beta):
 
 @pytest.mark.parametrize("beta", [0.0, 0.5])
 def test_sequence_loss_is_the_sum_of_the_per_iteration_losses(beta):
+    """Each iteration's target residual is re-encoded against the boxes that iteration started from,
+    and the head sums the per-iteration losses with equal weights."""
     g = torch.Generator().manual_seed(0)
-    boxes = [torch.randn(3, 2, generator=g) for _ in range(2)]
-    goal = torch.tensor([[1.0, float("nan")], [0.5, 2.0], [-1.0, 0.0]])
+    weights = [2.0, 0.5, 1, 1, 1, 1, 1, 1, 1]
+    head = RecurrentRefineHead(in_channels=3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(5, 5),
+                               loss_refine=loss_cfg(weights, beta))
+    base = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3)
+    targets = base.clone()
+    targets[:, :2] += torch.tensor([[1.0, -0.5], [0.5, 2.0], [-1.0, 0.0]])
+    targets[0, 8] = float("nan")                                    # an unknown velocity: left out
     iterations = []
-    for b in boxes:
-        mask = torch.tensor([[True, False], [True, True], [False, True]])[:, :, None].expand(3, 2, 2)
-        iterations.append(dict(boxes=b, residuals=torch.randn(3, 2, 2, generator=g),
-                               log_sigma=torch.randn(3, 2, 2, generator=g) * 0.5, mask=mask))
-    weights = [2.0, 0.5]
-    loss = sequence_laplacian_loss(iterations, lambda b: goal - b, weights, beta)
-    expected = sum(hand_laplacian(it["residuals"], it["log_sigma"], (goal - it["boxes"])[:, None].expand(3, 2, 2),
-                                  it["mask"], weights, beta) for it in iterations)
+    for shift in (0.0, 0.3):                                        # the second starts elsewhere
+        boxes = base.clone()
+        boxes[:, 0] += shift
+        mask = torch.tensor([[True, False], [True, True], [False, True]])[:, :, None].expand(3, 2, 9)
+        iterations.append(dict(boxes=boxes, residuals=torch.randn(3, 2, 9, generator=g),
+                               log_sigma=torch.randn(3, 2, 9, generator=g) * 0.5, mask=mask))
+    loss = head.loss(iterations, targets, torch.ones(3, dtype=torch.bool))["loss_refine"]
+    coder = BoxResidualCoder()
+    expected = sum(hand_laplacian(it["residuals"], it["log_sigma"],
+                                  coder.encode(it["boxes"], targets)[:, None].expand(3, 2, 9), it["mask"], weights,
+                                  beta) for it in iterations)
     assert loss.item() == pytest.approx(expected, rel=1e-5)
-    # The defaults: no attribute weights, beta = 0 (the paper's Eq. 8).
-    plain = sum(hand_laplacian(it["residuals"], it["log_sigma"], (goal - it["boxes"])[:, None].expand(3, 2, 2),
-                               it["mask"], [1.0, 1.0], 0.0) for it in iterations)
-    assert sequence_laplacian_loss(iterations, lambda b: goal - b).item() == pytest.approx(plain, rel=1e-5)
-    assert sequence_laplacian_loss([], lambda b: goal - b) == 0
 
 
 def test_laplacian_loss_respects_mask_weights_and_the_per_attribute_mean():
@@ -118,7 +134,7 @@ def test_laplacian_loss_respects_mask_weights_and_the_per_attribute_mean():
 @pytest.mark.parametrize("weights, beta", [(None, 0.0), ([2.0, 1, 1, 1, 1, 1, 1, 1, 1], 0.5)])
 def test_head_loss_uses_only_matched_rows_and_valid_frames(weights, beta):
     head = RecurrentRefineHead(in_channels=3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(5, 5),
-                               loss_weights=weights, loss_beta=beta)
+                               loss_refine=loss_cfg(weights, beta))
     g = torch.Generator().manual_seed(1)
     boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3)
     targets = boxes.clone()
@@ -283,7 +299,7 @@ def test_head_builds_its_refine_net_from_its_arguments():
     assert [b.conv2.out_channels for b in head.net.blocks] == [4, 6]
     assert [m.out_features for m in head.net.mlp if isinstance(m, torch.nn.Linear)] == [8, 7, 5]
     assert head.net.pooling == "mean" and head.net.out.out_features == 18
-    assert head.loss_beta == 0.0 and head.fusion == "softmax_neg_sigma"    # the paper's defaults
+    assert head.loss_refine.beta == 0.0 and head.fusion == "softmax_neg_sigma"    # the paper's defaults
     # Time offsets straight from numpy are float64; the cost volume keeps the volumes' dtype.
     cost = head.cost_volumes(torch.rand(1, 2, 3, 1, 3, 3), torch.tensor([[0.0, 0.5]], dtype=torch.float64))
     assert cost.dtype == torch.float32

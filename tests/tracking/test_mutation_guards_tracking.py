@@ -59,8 +59,8 @@ def test_kalman_update_of_a_correlated_covariance_by_hand():
 
 def test_life_cycle_default_keeps_a_track_for_two_misses():
     life = LifeCycle()
-    tracks = life.birth(np.array([3]), np.zeros((1, 4)), np.zeros((1, 2, 2)))
-    assert tracks.misses.tolist() == [0] and tracks.hits.tolist() == [1]
+    tracks = life.birth(np.array([3]), np.zeros((1, 4)), np.zeros((1, 2, 2)), np.array([0.7]))
+    assert tracks.misses.tolist() == [0] and tracks.hits.tolist() == [1] and tracks.score_sum.tolist() == [0.7]
     assert tracks.labels.dtype == tracks.misses.dtype == tracks.hits.dtype == tracks.ids.dtype == np.int64
     for expected_misses in (1, 2):
         tracks = life.step(tracks, np.array([False]))
@@ -70,19 +70,21 @@ def test_life_cycle_default_keeps_a_track_for_two_misses():
 
 def test_life_cycle_zero_misses_and_matched_tracks_reset():
     life = LifeCycle(max_misses=0)                          # allowed: a track dies at its first miss
-    tracks = life.birth(np.array([0, 0]), np.zeros((2, 4)), np.zeros((2, 2, 2)))
+    tracks = life.birth(np.array([0, 0]), np.zeros((2, 4)), np.zeros((2, 2, 2)), np.ones(2))
     tracks.misses = np.array([0, 0])
     kept = life.step(tracks, np.array([True, False]))
     assert kept.ids.tolist() == [0] and kept.misses.tolist() == [0] and kept.hits.tolist() == [2]
-    with pytest.raises(ValueError, match="max_misses must be >= 0, got -1"):
+    with pytest.raises(ValueError, match="'max_misses' must be an integer >= 0, got -1"):
         LifeCycle(max_misses=-1)
 
 
 def test_tracks_select_and_extend_keep_every_field_in_step():
     a = Tracks(ids=np.array([1, 2]), labels=np.array([0, 4]), state=np.arange(8.0).reshape(2, 4),
-               cov=np.arange(8.0).reshape(2, 2, 2), misses=np.array([0, 1]), hits=np.array([5, 6]))
+               cov=np.arange(8.0).reshape(2, 2, 2), misses=np.array([0, 1]), hits=np.array([5, 6]),
+               score_sum=np.array([0.5, 2.5]))
     b = a.select(np.array([False, True]))
-    assert (b.ids.tolist(), b.labels.tolist(), b.misses.tolist(), b.hits.tolist()) == ([2], [4], [1], [6])
+    assert (b.ids.tolist(), b.labels.tolist(), b.misses.tolist(), b.hits.tolist(), b.score_sum.tolist()) == \
+        ([2], [4], [1], [6], [2.5])
     np.testing.assert_array_equal(b.state, [[4.0, 5.0, 6.0, 7.0]])
     np.testing.assert_array_equal(b.cov, [[[4.0, 5.0], [6.0, 7.0]]])
     both = b.extend(a)
@@ -94,5 +96,5 @@ def test_tracks_select_and_extend_keep_every_field_in_step():
 def test_track_ids_are_never_reused():
     life = LifeCycle()
     assert life.new_ids(2).tolist() == [0, 1]
-    assert life.birth(np.array([0, 0]), np.zeros((2, 4)), np.zeros((2, 2, 2))).ids.tolist() == [2, 3]
+    assert life.birth(np.array([0, 0]), np.zeros((2, 4)), np.zeros((2, 2, 2)), np.ones(2)).ids.tolist() == [2, 3]
     assert life.new_ids(0).tolist() == [] and life.new_ids(1).tolist() == [4]
