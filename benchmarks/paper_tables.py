@@ -46,6 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from dort_plugin import demo  # noqa: E402
 from dort_plugin.analysis.statistics import holds, mean_std, paired_difference  # noqa: E402
+from dort_plugin.utils.io import atomic_write_json, atomic_write_text  # noqa: E402
 
 METRICS = ("mAP", "mATE", "mAVE", "NDS", "AMOTA", "AMOTP", "recall", "mATE_moving")
 DETECTORS = {
@@ -93,9 +94,7 @@ class Stages:
                 return saved["result"]
         result = fn()
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(dict(spec=spec, result=result), indent=2))
-        tmp.replace(path)  # a stage counts as done only once its whole result is on disk
+        atomic_write_json(path, dict(spec=spec, result=result), indent=2)  # done once wholly on disk
         return result
 
 
@@ -275,10 +274,8 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
                             machine=args.machine))
     out.mkdir(parents=True, exist_ok=True)
-    for name, text in (("paper_tables.json", json.dumps(result, indent=2)), ("paper_tables.md", markdown(result))):
-        tmp = out / (name + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(out / name)
+    atomic_write_json(out / "paper_tables.json", result, indent=2)
+    atomic_write_text(out / "paper_tables.md", markdown(result))
     print(markdown(result))
     print(f"[paper_tables] wrote {out / 'paper_tables.json'} and {out / 'paper_tables.md'} "
           f"in {(time.time() - start) / 60:.1f} min")

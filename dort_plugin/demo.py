@@ -19,13 +19,13 @@ command end in about 12 minutes on a quiet 2-core machine, set-up included (docs
 """
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 
+from dort_plugin.utils.io import atomic_write_json
 from registry import Config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -187,7 +187,7 @@ def evaluate_stage(cfg: Config, checkpoint, out_dir, progress: bool = True) -> d
     m = res["metrics"]
     row = dict(mAP=m["mAP"], mATE=m["mATE"], mAVE=m["mAVE"], NDS=m["NDS"], AMOTA=m["tracking/AMOTA"],
                mATE_moving=moving["mATE"])
-    (out_dir / "metrics.json").write_text(json.dumps(dict(row=row, summaries=res["summaries"]), indent=2))
+    atomic_write_json(out_dir / "metrics.json", dict(row=row, summaries=res["summaries"]), indent=2)
     res["row"] = row
     return res
 
@@ -328,7 +328,7 @@ def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", detector_iters: int =
     paths = pictures(root, work, final["infos"], final["predictions"], work / "dort_pred" / "tracks.json",
                      proposals=results["proposal detector"]["predictions"])
     stages.done("pictures")
-    (work / "table.json").write_text(json.dumps(rows, indent=2))
+    atomic_write_json(work / "table.json", rows, indent=2)
     report = write_report(work, rows, paths, stages, warning=warning)
     print()
     print(warning + format_table(rows) if warning else format_table(rows))

@@ -12,13 +12,13 @@ modification time); opening it for another detector is an error rather than sile
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 import torch
 
 from dort_plugin.engine.checkpoint import atomic_torch_save, load_checkpoint
+from dort_plugin.utils.io import atomic_write_json
 
 
 def checkpoint_fingerprint(checkpoint) -> dict:
@@ -51,9 +51,7 @@ class DetectorOutputCache:
                                  f"({stored}, now {fingerprint}); delete it or pick another cache_dir")
             return
         self.cache_dir.mkdir(parents=True, exist_ok=True)
-        tmp = meta.with_suffix(f".json.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(fingerprint, indent=2))
-        os.replace(tmp, meta)
+        atomic_write_json(meta, fingerprint, indent=2)
 
     def _file(self, token: str) -> Path:
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", token):
