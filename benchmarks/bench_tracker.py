@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from dort_plugin.datasets.classes import CLASSES  # noqa: E402
 from dort_plugin.structures.transforms import make_transform, yaw_to_quaternion  # noqa: E402
 from dort_plugin.tracking import Tracker  # noqa: E402
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES  # noqa: E402
+from dort_plugin.datasets.classes import TRACKING_CLASSES  # noqa: E402
 
 TARGET_FPS = 5000.0
 

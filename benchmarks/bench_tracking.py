@@ -30,7 +30,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from dort_plugin.commands.track import sample_order  # noqa: E402
+from dort_plugin.tracking.offline import sample_order  # noqa: E402
 from dort_plugin.datasets.classes import CAMERAS  # noqa: E402
 from dort_plugin.evaluation.gt import load_split_infos  # noqa: E402
 from dort_plugin.evaluation.metric import evaluate_tracking_table  # noqa: E402
@@ -213,7 +213,7 @@ def format_rows(rows) -> str:
 
 def smoke_infos(tmp) -> list:
     """A tiny generated dataset (two scenes of four keyframes, tiny images)."""
-    from dort_plugin.commands.create_infos import create_infos
+    from dort_plugin.datasets.info_cache import create_infos
     from dort_plugin.datasets.synthetic import generate_synthetic_dataset
     generate_synthetic_dataset(tmp, num_scenes=2, samples_per_scene=4, image_size=(32, 18),
                                progress=False, version=VERSION)

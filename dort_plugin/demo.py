@@ -62,8 +62,7 @@ SCORE_THR = 0.3  # the pictures draw predictions scoring at least this (the trac
 
 def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int = 20) -> Path:
     """The synthetic dataset at ``root`` (generated when absent) with its JSON info cache."""
-    from dort_plugin.commands.create_infos import create_infos
-    from dort_plugin.datasets.info_cache import default_info_file
+    from dort_plugin.datasets.info_cache import create_infos, default_info_file
     from dort_plugin.datasets.synthetic import generate_synthetic_dataset
 
     root = Path(root)
@@ -177,7 +176,7 @@ def moving_only(infos, min_speed: float = MOVING_SPEED) -> list:
 
 def evaluate_stage(cfg: Config, checkpoint, out_dir, progress: bool = True) -> dict:
     """Inference with tracking; detection + tracking metrics and mATE over moving objects."""
-    from dort_plugin.commands.test import evaluate_checkpoint
+    from dort_plugin.apis.inference import evaluate_checkpoint
     from dort_plugin.evaluation.metric import NuScenesMetric
 
     out_dir = Path(out_dir)
@@ -206,8 +205,8 @@ def pictures(root, out_dir, infos, predictions, tracks_json, version: str = VERS
     a BEV plot of a scene's tracks, the depth-bias plot."""
     import cv2
 
-    from dort_plugin.commands.analyze import depth_bias_report
-    from dort_plugin.commands.vis import read_results, render_sample, render_scene
+    from dort_plugin.apis.depth_bias import depth_bias_report
+    from dort_plugin.apis.visualize import read_results, render_sample, render_scene
     from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
 
     out_dir = Path(out_dir)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from dort_plugin import registry
 from dort_plugin.datasets.classes import ATTRIBUTES, CAMERAS, CLASSES
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES
+from dort_plugin.datasets.classes import TRACKING_CLASSES
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "conventions.md").read_text()
 

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dort_plugin.utils.io import atomic_write_json
-
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("analyze", help="analyses of a dataset (depth bias of the static assumption)")
@@ -21,30 +19,8 @@ def add_parser(subparsers) -> None:
     d.set_defaults(func=run_depth_bias)
 
 
-def depth_bias_report(infos, out_dir, gaps=(1, 2, 4), moving_speed=0.5) -> dict:
-    """Computes the statistics, writes ``depth_bias.json`` and ``depth_bias.png``; returns the summary."""
-    import cv2
-
-    from dort_plugin.analysis.depth_bias import collect_depth_bias, summarize_depth_bias
-    from dort_plugin.vis.line_plot import line_plot
-
-    summary = summarize_depth_bias(collect_depth_bias(infos, gaps, moving_speed))
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    series = {}
-    for gap, g in summary["gaps"].items():
-        mids = [(b["lo"] + b["hi"]) / 2 for b in g["bins"]]
-        # The median: near-parallel rays (objects moving along the viewing ray) give huge outliers.
-        series[f"gap {gap} ({g['dt']:.1f} s)"] = (mids, [b["median_abs_error"] for b in g["bins"]])
-    title = (f"Static-assumption depth error (moving share {summary['moving_share']:.0%} "
-             f"at > {moving_speed:g} m/s)")
-    img = line_plot(series, title, "object speed (m/s)", "median |depth error| (m)")
-    cv2.imwrite(str(out_dir / "depth_bias.png"), img)
-    atomic_write_json(out_dir / "depth_bias.json", summary, indent=2)
-    return summary
-
-
 def run_depth_bias(args) -> int:
+    from dort_plugin.apis.depth_bias import depth_bias_report
     from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
 
     dataset = NuScenesDataset(args.root, args.version, args.split)

@@ -1,9 +1,6 @@
 """``dort create-infos``: read a nuScenes version's tables once and write the JSON info cache."""
 from __future__ import annotations
 
-from dort_plugin.datasets.info_cache import default_info_file, save_info_cache, table_signature
-from dort_plugin.datasets.nuscenes_reader import TABLES, NuScenesReader
-
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -18,22 +15,9 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def create_infos(root, version: str, out=None, skip_missing: bool = False) -> tuple:
-    """Reads every key-frame sample of ``version`` and writes the JSON info cache.
-
-    Returns:
-        (path written, infos, skipped samples).
-    """
-    out = out or default_info_file(root, version)
-    reader = NuScenesReader(root, version)
-    # Signed as read: a later edit of a table makes the cache stale.
-    tables = table_signature(reader.table_file(name) for name in TABLES)
-    infos, skipped = reader.read_infos(skip_missing=skip_missing, progress=True)
-    save_info_cache(out, infos, {"version": version, "tables": tables, "skipped": skipped})
-    return out, infos, skipped
-
-
 def run(args) -> int:
+    from dort_plugin.datasets.info_cache import create_infos
+
     out, infos, skipped = create_infos(args.root, args.version, args.out, args.skip_missing)
     print(f"wrote {len(infos)} sample infos to {out}")
     if skipped:

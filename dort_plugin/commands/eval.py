@@ -15,13 +15,6 @@ from dort_plugin.evaluation.tracking import format_tracking_summary
 from dort_plugin.utils.io import atomic_write_json
 
 
-def default_split(version: str) -> str:
-    """The evaluation split of a version: ``mini_val``, ``test`` or ``val``."""
-    if version.endswith("mini"):
-        return "mini_val"
-    return "test" if version.endswith("test") else "val"
-
-
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "eval", help="nuScenes detection / tracking metrics of a result file",
@@ -60,6 +53,7 @@ def _official(args, split) -> dict:
 
 
 def run(args) -> int:
+    from dort_plugin.datasets.splits import default_split
     from dort_plugin.evaluation.gt import bike_racks_from_tables, load_split_infos
     from dort_plugin.evaluation.metric import evaluate_detection_table, evaluate_tracking_table
     split = args.split or default_split(args.version)

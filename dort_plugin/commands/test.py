@@ -19,33 +19,8 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def evaluate_checkpoint(cfg, checkpoint, out=None, track=False, track_out=None, device=None,
-                        progress=True, seed=None) -> dict:
-    """Runs the test loop of ``cfg`` with ``checkpoint``.
-
-    Returns:
-        ``metrics`` (flat scalars), ``summaries`` (devkit-schema dicts), ``predictions`` (with
-        ``track_ids`` when tracking) and ``infos`` of the evaluated samples.
-    """
-    from dort_plugin.engine.runner import Runner
-    from dort_plugin.evaluation.submission import predictions_to_submission, write_submission
-    from dort_plugin.tracking.hook import TrackerHook
-
-    runner = Runner(cfg, work_dir=cfg.work_dir, seed=seed, device=device, progress=progress)
-    runner.load_weights(checkpoint, strict=True)
-    if track:
-        runner.hooks.append(TrackerHook(tracker=cfg.get("tracker"), out_file=track_out))
-        runner.hooks.sort(key=lambda h: getattr(h, "priority", 50))
-    evaluator_cfg = dict(cfg.get("test_evaluator") or dict(type="NuScenesMetric"))
-    evaluator_cfg["tracking"] = bool(track)
-    metrics = runner.test(cfg["test_dataloader"], evaluator_cfg)
-    if out:
-        write_submission(out, predictions_to_submission(runner.last_results, runner.last_dataset.infos))
-    return dict(metrics=metrics, summaries=runner.last_evaluator.summaries,
-                predictions=runner.last_results, infos=runner.last_dataset.infos)
-
-
 def run(args) -> int:
+    from dort_plugin.apis.inference import evaluate_checkpoint
     from dort_plugin.engine.launch import load_config
     from dort_plugin.evaluation.detection import format_detection_summary
     from dort_plugin.evaluation.tracking import format_tracking_summary

@@ -7,8 +7,6 @@ result JSON is written.
 """
 from __future__ import annotations
 
-import numpy as np
-
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -27,37 +25,11 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def sample_order(infos) -> list:
-    """Indices of ``infos`` scene by scene (first-appearance order), by timestamp within a scene."""
-    first = {}
-    for i, info in enumerate(infos):
-        first.setdefault(info["scene_token"], i)
-    return sorted(range(len(infos)),
-                  key=lambda i: (first[infos[i]["scene_token"]], int(infos[i]["timestamp"])))
-
-
-def track_results(infos, table, tracker_cfg=None) -> dict:
-    """Track a detection :class:`BoxTable` (global frame) over ``infos``: a tracking submission."""
-    from dort_plugin.evaluation.submission import table_to_reference_boxes
-    from dort_plugin.tracking.hook import TrackerHook
-    hook = TrackerHook(tracker=tracker_cfg)
-    hook.before_test(None)
-    for i in sample_order(infos):
-        info = infos[i]
-        rows = np.flatnonzero(table.sample == i)
-        ego2global = np.asarray(info["ego2global"], dtype=np.float64)
-        pred = dict(boxes=table_to_reference_boxes(table, rows, ego2global),
-                    scores=table.score[rows], labels=table.label[rows])
-        meta = dict(sample_token=info["token"], scene_token=info["scene_token"],
-                    timestamp=info["timestamp"], ego2global=ego2global)
-        hook.track(pred, meta)
-    return hook.submission()
-
-
 def run(args) -> int:
-    from dort_plugin.commands.eval import default_split
+    from dort_plugin.datasets.splits import default_split
     from dort_plugin.evaluation.gt import load_split_infos
     from dort_plugin.evaluation.submission import load_submission, write_submission
+    from dort_plugin.tracking.offline import track_results
     tracker_cfg = None
     if args.config:
         from registry import Config

@@ -17,7 +17,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dort_plugin.engine import dist
+    from dort_plugin.utils import dist
     from dort_plugin.engine.launch import load_config
     from dort_plugin.engine.runner import Runner, TrainingInterrupted
 

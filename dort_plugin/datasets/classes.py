@@ -1,4 +1,4 @@
-"""nuScenes detection classes, the category -> class mapping and default attributes.
+"""nuScenes detection and tracking classes, the category -> class mapping and default attributes.
 
 The mapping follows the devkit's ``category_to_detection_name`` and the default attributes follow
 mmdet3d's ``NuScenesDataset.DefaultAttribute``.
@@ -8,6 +8,10 @@ CLASSES = (
     "car", "truck", "construction_vehicle", "bus", "trailer",
     "barrier", "motorcycle", "bicycle", "pedestrian", "traffic_cone",
 )
+
+# The classes the nuScenes tracking benchmark scores (the devkit's ``tracking_names``, sorted):
+# the tracker follows these and the tracking metrics evaluate them.
+TRACKING_CLASSES = ("bicycle", "bus", "car", "motorcycle", "pedestrian", "trailer", "truck")
 
 CATEGORY_TO_CLASS = {
     "movable_object.barrier": "barrier",

@@ -1,4 +1,4 @@
-"""The JSON info cache written by ``dort create-infos`` and read by ``NuScenesDataset``.
+"""The JSON info cache written by ``dort create-infos`` (:func:`create_infos`) and read by ``NuScenesDataset``.
 
 File layout::
 
@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dort_plugin.datasets.nuscenes_reader import TABLES, NuScenesReader
 from dort_plugin.utils.io import atomic_write_json
 
 FORMAT = 1
@@ -96,3 +97,18 @@ def load_info_cache(path) -> tuple:
     except KeyError as e:
         raise ValueError(f"info cache {path}: an info lacks the field {e}; rewrite it with `dort create-infos`") from e
     return infos, payload["metadata"]
+
+
+def create_infos(root, version: str, out=None, skip_missing: bool = False) -> tuple:
+    """Reads every key-frame sample of ``version`` and writes the JSON info cache.
+
+    Returns:
+        (path written, infos, skipped samples).
+    """
+    out = out or default_info_file(root, version)
+    reader = NuScenesReader(root, version)
+    # Signed as read: a later edit of a table makes the cache stale.
+    tables = table_signature(reader.table_file(name) for name in TABLES)
+    infos, skipped = reader.read_infos(skip_missing=skip_missing, progress=True)
+    save_info_cache(out, infos, {"version": version, "tables": tables, "skipped": skipped})
+    return out, infos, skipped

@@ -4,6 +4,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from dort_plugin.datasets.collate import collate
 from dort_plugin.datasets.info_cache import load_info_cache, table_signature
 from dort_plugin.datasets.nuscenes_reader import TABLES, NuScenesReader
 from dort_plugin.datasets.splits import split_scene_names
@@ -19,7 +20,8 @@ class NuScenesDataset:
     ``dataset[i]`` runs the pipeline on ``{'frames': [info_0, info_1, ...], 'frame_valid': [...],
     'sample_idx': i, 'data_root': root}`` (see ``docs/internals.md``): ``frames[0]`` is sample
     ``i``, ``frames[t]`` its t-th previous key frame; at a scene start the earliest frame repeats
-    and is flagged invalid. The infos' paths are relative to ``data_root``.
+    and is flagged invalid. The infos' paths are relative to ``data_root``. ``collate_fn`` turns a
+    list of samples into the batch (the data loader's ``collate_fn``).
 
     Args:
         root: dataset root.
@@ -41,6 +43,8 @@ class NuScenesDataset:
         NuScenesDataError: bad input (names the file, table, field and sample token).
         ValueError: an unknown split, a split with no sample, or an unusable info cache.
     """
+
+    collate_fn = staticmethod(collate)
 
     def __init__(self, root, version: str, split: str, num_frames: int = 1, pipeline=(),
                  info_file=None, test_mode: bool = False, skip_missing: bool = False):

@@ -64,3 +64,10 @@ def split_scene_names(split: str, root=None, version: str | None = None) -> froz
         return frozenset(official_splits()[split])
     known = sorted({ALL, *official_splits(), *custom})
     raise ValueError(f"unknown split {split!r} for {root}/{version}; known splits: {', '.join(known)}")
+
+
+def default_split(version: str) -> str:
+    """The evaluation split of a version: ``mini_val``, ``test`` or ``val``."""
+    if version.endswith("mini"):
+        return "mini_val"
+    return "test" if version.endswith("test") else "val"

@@ -7,7 +7,8 @@ value (the RNG states are converted), which keeps the safe loader usable.
 A work dir holds ``epoch_N.pth`` / ``iter_N.pth`` (at most ``max_keep_ckpts`` of them, the
 newest) and ``latest.pth``. Resuming a work dir takes the newest checkpoint that loads and holds
 everything a resume needs (:data:`RESUME_KEYS`), so a run killed while writing ``latest.pth``
-resumes from the ``iter_N.pth`` written just before.
+resumes from the ``iter_N.pth`` written just before. The file I/O itself (``atomic_torch_save``,
+``load_checkpoint``) is :mod:`dort_plugin.utils.checkpoint_io`, re-exported here.
 """
 from __future__ import annotations
 
@@ -17,39 +18,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dort_plugin.utils.io import atomic_open, remove_stale_temporaries
+from dort_plugin.utils.checkpoint_io import atomic_torch_save, load_checkpoint
+from dort_plugin.utils.io import remove_stale_temporaries
+
+__all__ = ["RESUME_KEYS", "atomic_torch_save", "check_resume_state", "find_resume_checkpoint", "get_rng_states",
+           "load_checkpoint", "numbered_checkpoints", "prune_checkpoints", "remove_stale_checkpoint_temporaries",
+           "set_rng_states"]
 
 RESUME_KEYS = ("meta", "state_dict", "optimizer", "rng")
 LATEST = "latest.pth"
 _NUMBERED = ("epoch_*.pth", "iter_*.pth")
-
-
-def atomic_torch_save(obj, path) -> Path:
-    """``torch.save`` to ``path`` through a temporary file, fsync and ``os.replace``.
-
-    Raises:
-        OSError: the write failed (a full disk, a size limit); ``path`` is left as it was.
-    """
-    try:
-        with atomic_open(path, "wb") as f:
-            torch.save(obj, f)
-    except RuntimeError as err:  # torch.save wraps a failed write in a RuntimeError
-        cause = err.__context__
-        if isinstance(cause, OSError):
-            raise OSError(cause.errno, f"cannot write checkpoint {path}: {cause.strerror}") from err
-        raise
-    return Path(path)
-
-
-def load_checkpoint(path, map_location="cpu") -> dict:
-    """Load a checkpoint with the safe loader; a clear error when it is missing or unreadable."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # a corrupt or foreign file: say which one
-        raise RuntimeError(f"cannot load checkpoint {path}: {e}") from e
 
 
 def check_resume_state(state, path) -> None:

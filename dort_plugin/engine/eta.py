@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 from dort_plugin.registry import HOOKS
-from . import dist
+from dort_plugin.utils import dist
 from .hooks import Hook
 
 

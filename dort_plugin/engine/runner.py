@@ -39,7 +39,7 @@ from tqdm import tqdm
 
 from dort_plugin.registry import DATASETS, HOOKS, METRICS, MODELS
 from registry import ConfigError
-from . import dist
+from dort_plugin.utils import dist
 from . import ema  # noqa: F401  (registers EMAHook)
 from .cfg_values import config_float, config_int, config_section
 from .checkpoint import (atomic_torch_save, check_resume_state, find_resume_checkpoint, get_rng_states,
@@ -104,8 +104,9 @@ class Runner:
         self.model = MODELS.build(cfg["model"]).to(self.device)
         if cfg.get("load_from"):
             self.load_weights(cfg["load_from"])
-        self.hooks = [HOOKS.build(h) for h in cfg.get("custom_hooks", [])]
-        self.hooks.sort(key=lambda h: getattr(h, "priority", 50))
+        self.hooks = []
+        for hook_cfg in cfg.get("custom_hooks", []):
+            self.register_hook(HOOKS.build(hook_cfg))
         self.epoch = 0
         self.iter = 0
         self.iter_in_epoch = 0
@@ -127,9 +128,8 @@ class Runner:
         sampler_cfg = dict(dl_cfg.get("sampler") or dict(type="DefaultSampler", shuffle=train))
         sampler = build_sampler(sampler_cfg, dataset, seed=self.seed, rank=self.rank,
                                 world_size=self.world_size)
+        # The dataset knows its batch layout; without a collate_fn torch's default collation applies.
         collate_fn = getattr(dataset, "collate_fn", None)
-        if collate_fn is None:
-            from dort_plugin.datasets.collate import collate as collate_fn
         # The loader's own generator: creating an iterator must not draw from the global torch RNG,
         # or a resumed run's model randomness (dropout) would shift by one draw.
         generator = torch.Generator().manual_seed(self.seed)
@@ -231,6 +231,11 @@ class Runner:
             f.write(json.dumps(record) + "\n")
 
     # ------------------------------------------------------------------ hooks
+    def register_hook(self, hook) -> None:
+        """Add ``hook``; hooks run in ascending ``priority`` (default 50), equal ones in the order added."""
+        self.hooks.append(hook)
+        self.hooks.sort(key=lambda h: getattr(h, "priority", 50))  # stable: keeps the order of equals
+
     def call_hooks(self, name: str, **kwargs) -> None:
         for hook in self.hooks:
             getattr(hook, name)(self, **kwargs)

@@ -28,9 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dort_plugin.datasets.classes import ATTRIBUTES, CLASSES, DEFAULT_ATTRIBUTE
+from dort_plugin.datasets.classes import ATTRIBUTES, CLASSES, DEFAULT_ATTRIBUTE, TRACKING_CLASSES
 from dort_plugin.evaluation.table import BoxTable
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES
 from dort_plugin.structures.backend import to_numpy
 from dort_plugin.structures.boxes import transform_boxes
 from dort_plugin.structures.transforms import invert_transform, quaternion_yaw, yaw_to_quaternion

@@ -22,7 +22,7 @@ import warnings
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from dort_plugin.datasets.classes import CLASSES
+from dort_plugin.datasets.classes import CLASSES, TRACKING_CLASSES
 from dort_plugin.evaluation.table import BoxTable
 
 # The devkit's tracking_nips_2019 configuration (names and colours only label its plots).
@@ -43,7 +43,6 @@ TRACKING_CONFIG = {
                      "fp": -1.0, "fn": -1.0, "ids": -1.0, "frag": -1.0, "tid": 20, "lgd": 20},
     "num_thresholds": 40,
 }
-TRACKING_CLASSES = tuple(sorted(TRACKING_CONFIG["class_range"]))
 # Metrics in the devkit's order (TRACKING_METRICS) and the per-threshold ones (MOT_METRIC_MAP).
 TRACKING_METRICS = ("amota", "amotp", "recall", "motar", "gt", "mota", "motp", "mt", "ml", "faf",
                     "tp", "fp", "fn", "ids", "frag", "tid", "lgd")

@@ -18,8 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from dort_plugin.datasets.classes import CLASSES
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES
+from dort_plugin.datasets.classes import CLASSES, TRACKING_CLASSES
 from dort_plugin.structures.boxes import bev_corners
 from dort_plugin.structures.iou import bev_iou_aligned
 from dort_plugin.structures.transforms import invert_transform

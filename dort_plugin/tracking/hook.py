@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dort_plugin.engine import dist
+from dort_plugin.utils import dist
 from dort_plugin.engine.hooks import Hook
 from dort_plugin.evaluation.submission import default_meta, prediction_to_records, write_submission
 from dort_plugin.registry import HOOKS, TASK_UTILS

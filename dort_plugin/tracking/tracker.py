@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dort_plugin.datasets.classes import CLASSES
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES
+from dort_plugin.datasets.classes import CLASSES, TRACKING_CLASSES
 from dort_plugin.registry import TASK_UTILS
 from dort_plugin.structures.transforms import invert_transform
 from dort_plugin.tracking.association import (detections_in_previous_frame, distance_matrix,

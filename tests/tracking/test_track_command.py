@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dort_plugin.cli import main
-from dort_plugin.commands.track import sample_order
+from dort_plugin.tracking.offline import sample_order
 from dort_plugin.evaluation.gt import load_split_infos
 from dort_plugin.evaluation.submission import (predictions_to_submission, read_submission,
                                                write_submission)

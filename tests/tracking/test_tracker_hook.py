@@ -123,7 +123,7 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
 
     import dort_plugin.datasets  # noqa: F401  (registers the dataset and transforms)
     import dort_plugin.models  # noqa: F401  (registers NoisyGTProposals)
-    from dort_plugin.commands.track import sample_order
+    from dort_plugin.tracking.offline import sample_order
     from dort_plugin.engine.runner import Runner
     from dort_plugin.evaluation.metric import evaluate_tracking_table
     from dort_plugin.evaluation.submission import (default_meta, predictions_to_table,
@@ -199,7 +199,7 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
 
 
 def test_metric_reads_track_scores_of_tracked_predictions(synthetic_root):
-    from dort_plugin.commands.track import sample_order
+    from dort_plugin.tracking.offline import sample_order
     from dort_plugin.evaluation.gt import load_split_infos
     from dort_plugin.evaluation.metric import NuScenesMetric, evaluate_tracking_table
     from dort_plugin.evaluation.submission import predictions_to_table

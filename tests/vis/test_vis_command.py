@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from dort_plugin.cli import main
-from dort_plugin.commands.vis import load_predictions, read_results
+from dort_plugin.apis.visualize import load_predictions, read_results
 from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
 from dort_plugin.datasets.classes import CLASSES
 from dort_plugin.evaluation.submission import predictions_to_submission, write_submission
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES
+from dort_plugin.datasets.classes import TRACKING_CLASSES
 from dort_plugin.vis.colors import GT_COLOR, PRED_COLOR
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from dort_plugin.engine.checkpoint import atomic_torch_save, load_checkpoint
+from dort_plugin.utils.checkpoint_io import atomic_torch_save, load_checkpoint
 
 
 def checkpoint_fingerprint(checkpoint) -> dict:

@@ -29,7 +29,7 @@ import contextlib
 
 import torch
 
-from dort_plugin.engine.checkpoint import load_checkpoint
+from dort_plugin.utils.checkpoint_io import load_checkpoint
 from dort_plugin.models.base_detector import BaseDetector
 from dort_plugin.registry import MODELS, TASK_UTILS
 from .detector_cache import DetectorOutputCache, checkpoint_fingerprint
