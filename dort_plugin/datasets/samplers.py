@@ -1,13 +1,11 @@
 """Samplers for training and testing: ``DefaultSampler`` and class-balanced ``CBGSSampler``.
 
-Both are DDP-aware and resumable. The index order of an epoch is a pure function of
-``(seed, epoch)``, identical on every rank; it is padded to a multiple of ``world_size`` by
-repeating its head (so every rank draws the same number of samples) and rank ``r`` takes
-positions ``r, r + world_size, ...``, so the shards are disjoint apart from the padding.
-``state_dict()`` holds the epoch and the number of indices this rank has yielded in it;
-``load_state_dict`` makes the next iteration continue from there. With a ``DataLoader`` that
-prefetches, the sampler runs ahead of training: record the number of samples actually consumed
-(``batches_done * batch_size``) as ``position`` when checkpointing.
+Both are DDP-aware and hold no state besides the epoch. The index order of an epoch is a pure
+function of ``(seed, epoch)``, identical on every rank; it is padded to a multiple of
+``world_size`` by repeating its head (so every rank draws the same number of samples) and rank
+``r`` takes positions ``r, r + world_size, ...``, so the shards are disjoint apart from the
+padding. A resumed run continues an epoch by skipping the samples already consumed
+(``dort_plugin.engine.samplers.SkipSampler``, the one resume mechanism).
 
 Samplers register in ``DATASETS`` (the engine builds them with ``dataset``, ``seed``, ``rank`` and
 ``world_size``).
@@ -23,7 +21,7 @@ from dort_plugin.registry import DATASETS
 
 
 class _ShardedSampler(Sampler):
-    """Sharding, epochs and resume state shared by the samplers; subclasses give the epoch order."""
+    """Sharding and epochs shared by the samplers; subclasses give the epoch order."""
 
     def __init__(self, dataset, seed: int = 0, rank: int | None = None, world_size: int | None = None):
         self.dataset = dataset
@@ -33,7 +31,6 @@ class _ShardedSampler(Sampler):
         if not 0 <= self.rank < self.world_size:
             raise ValueError(f"{type(self).__name__}: rank {self.rank} outside world_size {self.world_size}")
         self.epoch = 0
-        self.position = 0
 
     def epoch_indices(self, epoch: int) -> np.ndarray:
         """All dataset indices of an epoch, in order, before sharding (identical on all ranks)."""
@@ -55,31 +52,12 @@ class _ShardedSampler(Sampler):
         total = per_rank * self.world_size
         if len(indices) and total > len(indices):
             indices = np.resize(indices, total)  # repeats the head: equal shard lengths for DDP
-        shard = indices[self.rank:total:self.world_size]
-        if self.position >= per_rank:  # a finished epoch iterated again (e.g. validation) starts over
-            self.position = 0
-        for index in shard[self.position:]:
-            self.position += 1
+        for index in indices[self.rank:total:self.world_size]:
             yield int(index)
 
     def set_epoch(self, epoch: int) -> None:
-        """Select the epoch (a new epoch restarts at position 0; the same one keeps its position)."""
-        if int(epoch) != self.epoch:
-            self.epoch = int(epoch)
-            self.position = 0
-
-    def state_dict(self) -> dict:
-        return {"epoch": self.epoch, "position": self.position, "seed": self.seed,
-                "world_size": self.world_size}
-
-    def load_state_dict(self, state: dict) -> None:
-        """Resume at ``state['epoch']``, ``state['position']`` (same seed and world size required)."""
-        for key in ("seed", "world_size"):
-            if key in state and state[key] != getattr(self, key):
-                raise ValueError(f"{type(self).__name__}.load_state_dict: state has {key}={state[key]}, "
-                                 f"this sampler {getattr(self, key)}")
-        self.epoch = int(state["epoch"])
-        self.position = int(state["position"])
+        """Select the epoch whose order the next iteration yields."""
+        self.epoch = int(epoch)
 
 
 @DATASETS.register_module()

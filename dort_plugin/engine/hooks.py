@@ -25,6 +25,9 @@ class Hook:
     def before_save_checkpoint(self, runner, checkpoint: dict):
         """May edit the checkpoint dict about to be written (e.g. add its own state)."""
 
+    def after_save_checkpoint(self, runner, path):
+        """Called on the main process after the runner wrote ``path`` (and ``latest.pth``)."""
+
     def after_load_checkpoint(self, runner, checkpoint: dict):
         """Called on resume, after the runner restored the model, optimiser and counters."""
 

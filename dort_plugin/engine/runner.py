@@ -1,4 +1,8 @@
-"""The training and inference loops (mmengine-like config keys, a small readable core).
+"""The runner: builds what a config describes, holds the training state, runs training and inference.
+
+Training is :class:`~dort_plugin.engine.loops.TrainLoop` (``runner.train_loop``); checkpoints and
+log lines are written by ``CheckpointHook`` and ``LoggerHook``, which ``default_hooks`` configures
+and ``train()`` registers beside the ``custom_hooks`` (:meth:`Runner.register_hook` adds one more).
 
 Config keys read here::
 
@@ -26,11 +30,8 @@ Number-typed entries are checked as they are read (:mod:`dort_plugin.engine.cfg_
 """
 from __future__ import annotations
 
-import contextlib
 import json
-import math
 import signal
-import time
 from pathlib import Path
 
 import torch
@@ -38,16 +39,20 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from dort_plugin.registry import DATASETS, HOOKS, METRICS, MODELS
-from registry import ConfigError
 from dort_plugin.utils import dist
+from registry import ConfigError
 from . import ema  # noqa: F401  (registers EMAHook)
-from .cfg_values import config_float, config_int, config_section
+from .cfg_values import config_int, config_section
 from .checkpoint import (atomic_torch_save, check_resume_state, find_resume_checkpoint, get_rng_states,
-                         load_checkpoint, prune_checkpoints, remove_stale_checkpoint_temporaries,
-                         set_rng_states)
+                         load_checkpoint, remove_stale_checkpoint_temporaries, set_rng_states)
+from .checkpoint_hook import CheckpointHook
+from .logger_hook import LoggerHook
+from .loops import TRAIN_CFG_KEYS, TrainLoop, move_to_device
 from .optim import LRSchedule, build_optimizer
 from .samplers import SkipSampler, build_sampler
 from .seeding import SeededDataset, set_random_seed
+
+__all__ = ["Runner", "TrainingInterrupted", "move_to_device"]
 
 
 class TrainingInterrupted(Exception):
@@ -61,21 +66,6 @@ class TrainingInterrupted(Exception):
     def __init__(self, signum: int, checkpoint):
         self.signum, self.checkpoint = signum, checkpoint
         super().__init__(f"training interrupted by {signal.Signals(signum).name}; checkpoint {checkpoint}")
-
-
-def move_to_device(data, device):
-    """Recursively move tensors of a batch (dicts, lists, tuples) to ``device``."""
-    if isinstance(data, torch.Tensor):
-        return data.to(device, non_blocking=True)
-    if isinstance(data, dict):
-        return {k: move_to_device(v, device) for k, v in data.items()}
-    if isinstance(data, (list, tuple)):
-        return type(data)(move_to_device(v, device) for v in data)
-    return data
-
-
-def _sample_tokens(batch) -> list:
-    return [m.get("sample_token", "?") for m in batch.get("metas", [])] if isinstance(batch, dict) else []
 
 
 class Runner:
@@ -110,9 +100,9 @@ class Runner:
         self.epoch = 0
         self.iter = 0
         self.iter_in_epoch = 0
-        self._stop_signal = None  # the signal that asked training to stop
-        self._stop_checkpoint = None
-        self._max_keep_ckpts = -1
+        self.stop_signal = None  # the signal that asked training to stop
+        self.stop_checkpoint = None  # the checkpoint written when training stopped early
+        self.train_loop = None
 
     # ------------------------------------------------------------------ building
     def build_dataloader(self, dl_cfg: dict, train: bool) -> DataLoader:
@@ -137,7 +127,8 @@ class Runner:
                           num_workers=num_workers, collate_fn=collate_fn,
                           generator=generator, pin_memory=self.device.type == "cuda")
 
-    def _wrapped_model(self):
+    def wrapped_model(self):
+        """The model as training calls it: wrapped in ``DistributedDataParallel`` under DDP."""
         if not self.distributed:
             return self.model
         if not hasattr(self, "_ddp"):
@@ -190,13 +181,14 @@ class Runner:
         }
 
     def save_checkpoint(self, name: str) -> Path | None:
+        """Write ``work_dir/name`` and ``latest.pth`` (main process only; others return ``None``)."""
         if not dist.is_main_process():
             return None
         state = self._checkpoint_state()
         self.call_hooks("before_save_checkpoint", checkpoint=state)
         path = atomic_torch_save(state, self.work_dir / name)
         atomic_torch_save(state, self.work_dir / "latest.pth")
-        prune_checkpoints(self.work_dir, self._max_keep_ckpts)
+        self.call_hooks("after_save_checkpoint", path=path)  # CheckpointHook prunes old files
         return path
 
     def _resume(self, path) -> None:
@@ -220,10 +212,11 @@ class Runner:
         self.epoch, self.iter, self.iter_in_epoch = meta["epoch"], meta["iter"], meta["iter_in_epoch"]
         set_rng_states(state["rng"])
         self.call_hooks("after_load_checkpoint", checkpoint=state)
-        self._log({"event": "resume", "checkpoint": str(path), **meta})
+        self.log({"event": "resume", "checkpoint": str(path), **meta})
 
     # ------------------------------------------------------------------ logging
-    def _log(self, record: dict) -> None:
+    def log(self, record: dict) -> None:
+        """Append ``record`` to ``work_dir/log.jsonl`` (main process only)."""
         if not dist.is_main_process():
             return
         self.work_dir.mkdir(parents=True, exist_ok=True)
@@ -242,34 +235,33 @@ class Runner:
 
     # ------------------------------------------------------------------ training
     def _request_stop(self, signum, frame):
-        self._stop_signal = signum
+        self.stop_signal = signum
+
+    def _register_default_hooks(self) -> None:
+        """``CheckpointHook`` and ``LoggerHook`` from ``default_hooks.checkpoint`` / ``.logger``
+        (a section without ``type`` configures the default hook)."""
+        hooks_cfg = config_section(self.cfg, "default_hooks")
+        for key, hook_type in (("checkpoint", CheckpointHook), ("logger", LoggerHook)):
+            section = config_section(hooks_cfg, key, "default_hooks")
+            section.setdefault("type", hook_type)
+            self.register_hook(HOOKS.build(section))
 
     def train(self) -> torch.nn.Module:
+        """Train as ``train_cfg`` says (:class:`~dort_plugin.engine.loops.TrainLoop`); returns the model.
+
+        Raises:
+            KeyboardInterrupt: after writing ``iter_N.pth`` of the last finished iteration.
+            TrainingInterrupted: ``SIGTERM`` arrived; the checkpoint of the stop was written.
+        """
         cfg = self.cfg
         train_cfg = config_section(cfg, "train_cfg")
-        max_epochs = config_int(train_cfg, "max_epochs", "train_cfg", default=1, minimum=1)
-        max_iters = config_int(train_cfg, "max_iters", "train_cfg", default=None, minimum=1, allow_none=True)
-        max_minutes = config_float(train_cfg, "max_minutes", "train_cfg", default=None, minimum=0,
-                                   exclusive_minimum=True, allow_none=True)
-        val_interval = config_int(train_cfg, "val_interval", "train_cfg", default=0, minimum=0, allow_none=True)
-        hooks_cfg = config_section(cfg, "default_hooks")
-        ckpt_cfg = config_section(hooks_cfg, "checkpoint", "default_hooks")
-        where = "default_hooks.checkpoint"
-        ckpt_cfg["interval"] = config_int(ckpt_cfg, "interval", where, default=1, minimum=1)
-        ckpt_cfg["interval_iters"] = config_int(ckpt_cfg, "interval_iters", where, default=0, minimum=0)
-        self._max_keep_ckpts = config_int(ckpt_cfg, "max_keep_ckpts", where, default=-1, minimum=-1)
-        if self._max_keep_ckpts == 0:
-            raise ConfigError(f"config key {where}.max_keep_ckpts must be -1 (keep all) or at least 1, got 0")
-        log_interval = config_int(config_section(hooks_cfg, "logger", "default_hooks"), "interval",
-                                  "default_hooks.logger", default=10, minimum=1)
-
-        loader = self.build_dataloader(cfg["train_dataloader"], train=True)
-        iters_per_epoch = len(loader)
+        self._register_default_hooks()
         optim_cfg = dict(cfg.get("optim_wrapper", {}))
-        self.optimizer = build_optimizer(self.model, optim_cfg.get("optimizer", dict(type="AdamW", lr=2e-4)))
-        self.schedule = LRSchedule(self.optimizer, cfg.get("param_scheduler"), iters_per_epoch)
-        clip = optim_cfg.get("clip_grad")
         amp = bool(optim_cfg.get("amp", False)) and self.device.type == "cuda"
+        self.train_loop = TrainLoop(self, cfg["train_dataloader"], clip_grad=optim_cfg.get("clip_grad"), amp=amp,
+                                    **{k: train_cfg[k] for k in TRAIN_CFG_KEYS if k in train_cfg})
+        self.optimizer = build_optimizer(self.model, optim_cfg.get("optimizer", dict(type="AdamW", lr=2e-4)))
+        self.schedule = LRSchedule(self.optimizer, cfg.get("param_scheduler"), self.train_loop.iters_per_epoch)
         self.scaler = torch.amp.GradScaler("cuda") if amp else None
         if dist.is_main_process():
             remove_stale_checkpoint_temporaries(self.work_dir)  # left by a kill during a write
@@ -280,104 +272,22 @@ class Runner:
             if hasattr(cfg, "dump"):
                 cfg.dump(self.work_dir / "config.py")
 
-        model = self._wrapped_model()
-        model.train()
-        start = time.time()
+        self.wrapped_model().train()
         previous = signal.signal(signal.SIGTERM, self._request_stop) if _in_main_thread() else None
         self.call_hooks("before_run")
         try:
-            while self.epoch < max_epochs:
-                if self._train_epoch(model, loader, iters_per_epoch, clip, amp, log_interval,
-                                     ckpt_cfg, max_iters, max_minutes, start):
-                    break
-                if (self.epoch % ckpt_cfg.get("interval", 1) == 0) or self.epoch == max_epochs:
-                    self.save_checkpoint(f"epoch_{self.epoch}.pth")
-                if val_interval and self.epoch % val_interval == 0 and cfg.get("val_dataloader"):
-                    metrics = self.test(cfg["val_dataloader"], cfg.get("val_evaluator"))
-                    self._log({"event": "val", "epoch": self.epoch, "metrics": _scalars(metrics)})
-                    model.train()
+            self.train_loop.run()
         except KeyboardInterrupt:
             self.save_checkpoint(f"iter_{self.iter}.pth")
-            self._log({"event": "interrupted", "epoch": self.epoch, "iter": self.iter})
+            self.log({"event": "interrupted", "epoch": self.epoch, "iter": self.iter})
             raise
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
-        if self._stop_signal is not None:
-            raise TrainingInterrupted(self._stop_signal, self._stop_checkpoint)
+        if self.stop_signal is not None:
+            raise TrainingInterrupted(self.stop_signal, self.stop_checkpoint)
         self.call_hooks("after_run")
         return self.model
-
-    def _train_epoch(self, model, loader, iters_per_epoch, clip, amp, log_interval, ckpt_cfg,
-                     max_iters, max_minutes, start) -> bool:
-        """One epoch (or its remainder after a resume). Returns True when training must stop."""
-        loader.dataset.set_epoch(self.epoch)
-        loader.sampler.set_epoch(self.epoch)
-        if hasattr(self.model, "set_epoch"):  # epoch-dependent augmentation inside the model
-            self.model.set_epoch(self.epoch)
-        loader.sampler.skip = self.iter_in_epoch * loader.batch_size
-        self.call_hooks("before_train_epoch")
-        bar = tqdm(total=iters_per_epoch, initial=self.iter_in_epoch, disable=not self.progress,
-                   desc=f"epoch {self.epoch + 1}", dynamic_ncols=True, leave=False)
-        t_last = time.time()
-        for batch in loader:
-            lr = self.schedule.step(self.epoch, self.iter)
-            batch = move_to_device(batch, self.device)
-            autocast = torch.autocast("cuda", dtype=torch.float16) if amp else contextlib.nullcontext()
-            with autocast:
-                losses = model(batch, mode="loss")
-            loss = sum(v for k, v in losses.items() if "loss" in k)
-            if not torch.isfinite(loss):
-                parts = {k: float(v) for k, v in losses.items() if "loss" in k}
-                raise FloatingPointError(f"non-finite loss at epoch {self.epoch + 1} iter {self.iter} on "
-                                         f"samples {_sample_tokens(batch)}: {parts}")
-            self.optimizer.zero_grad(set_to_none=True)
-            if self.scaler is not None:
-                self.scaler.scale(loss).backward()
-                self.scaler.unscale_(self.optimizer)
-            else:
-                loss.backward()
-            grad_norm = None
-            if clip:
-                grad_norm = float(torch.nn.utils.clip_grad_norm_(self.model.parameters(), **clip))
-            if self.scaler is not None:
-                self.scaler.step(self.optimizer)
-                self.scaler.update()
-            else:
-                self.optimizer.step()
-            self.iter += 1
-            self.iter_in_epoch += 1
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss.item():.3f}", lr=f"{lr:.2e}")
-            self.call_hooks("after_train_iter", batch_idx=self.iter_in_epoch - 1, data_batch=batch,
-                            outputs=losses)
-            if self.iter % log_interval == 0 or self.iter_in_epoch == iters_per_epoch:
-                now = time.time()
-                # Logged losses are means over all processes (every rank reaches this point).
-                parts = {k: float(dist.all_reduce_mean(v.detach().float())) for k, v in losses.items()}
-                record = {"event": "train", "epoch": self.epoch + 1, "iter": self.iter, "lr": lr,
-                          "loss": float(dist.all_reduce_mean(loss.detach())),
-                          "time_per_iter": (now - t_last) / log_interval, **parts}
-                if grad_norm is not None:
-                    record["grad_norm"] = grad_norm
-                self._log(record)
-                t_last = now
-            interval_iters = ckpt_cfg.get("interval_iters", 0)
-            if interval_iters and self.iter % interval_iters == 0 and self.iter_in_epoch < iters_per_epoch:
-                self.save_checkpoint(f"iter_{self.iter}.pth")
-            over_budget = (max_iters and self.iter >= max_iters) or \
-                (max_minutes and (time.time() - start) / 60 >= max_minutes)
-            if self._stop_signal is not None or over_budget:
-                bar.close()
-                self._stop_checkpoint = self.save_checkpoint(f"iter_{self.iter}.pth")
-                reason = "signal" if self._stop_signal is not None else "budget"
-                self._log({"event": "stopped", "reason": reason, "epoch": self.epoch, "iter": self.iter})
-                return True
-        bar.close()
-        self.epoch += 1
-        self.iter_in_epoch = 0
-        self.call_hooks("after_train_epoch")
-        return False
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
@@ -421,8 +331,3 @@ class Runner:
 def _in_main_thread() -> bool:
     import threading
     return threading.current_thread() is threading.main_thread()
-
-
-def _scalars(metrics) -> dict:
-    return {k: v for k, v in (metrics or {}).items()
-            if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v))}

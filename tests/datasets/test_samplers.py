@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dort_plugin.datasets.samplers import CBGSSampler, DefaultSampler
+from dort_plugin.engine.samplers import SkipSampler
 from dort_plugin.registry import DATASETS
 
 
@@ -85,26 +86,21 @@ def test_shards_are_disjoint_and_cover_the_epoch(cls, kwargs):
 
 
 @pytest.mark.parametrize("cls", [CBGSSampler, DefaultSampler])
-def test_state_round_trip_mid_epoch(cls):
+def test_skipping_the_consumed_indices_resumes_mid_epoch(cls):
+    """The one resume mechanism: an epoch's order is a function of (seed, epoch, rank), so the
+    runner's SkipSampler dropping the indices already consumed continues the epoch exactly."""
     ds = skewed_dataset(n=60)
     ref = cls(ds, seed=11, rank=1, world_size=2)
     ref.set_epoch(2)
     expected = list(ref)
-    run = cls(ds, seed=11, rank=1, world_size=2)
-    run.set_epoch(2)
-    it = iter(run)
-    first = [next(it) for _ in range(7)]
-    state = run.state_dict()
-    assert state["epoch"] == 2 and state["position"] == 7
-    resumed = cls(ds, seed=11, rank=1, world_size=2)
-    resumed.load_state_dict(state)
-    resumed.set_epoch(2)  # the runner re-selects the same epoch: the position stays
-    assert first + list(resumed) == expected
-    assert list(resumed) == expected                            # a new pass restarts the epoch
+    assert list(ref) == expected                                # iterating again: the same epoch
+    resumed = SkipSampler(cls(ds, seed=11, rank=1, world_size=2))
+    resumed.set_epoch(2)
+    resumed.skip = 7
+    assert expected[:7] + list(resumed) == expected
+    assert list(resumed) == expected                            # the skip applies to one pass only
     resumed.set_epoch(3)
-    assert resumed.state_dict()["position"] == 0
-    with pytest.raises(ValueError, match="seed=11"):
-        cls(ds, seed=12, rank=1, world_size=2).load_state_dict(state)
+    assert list(resumed) != expected and len(list(resumed)) == len(expected)
 
 
 def test_default_sampler_orders():
