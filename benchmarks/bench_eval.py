@@ -4,7 +4,8 @@ Generates ground-truth tracks and noisy predictions in memory (no dataset on dis
 devkit's own ``accumulate``/``calc_ap``/``calc_tp`` and ``TrackingEvaluation`` with its
 ``EvalBoxes``/``TrackingBox`` objects, runs ours on the same boxes, checks the numbers agree and
 prints the time ratios. Box building for the devkit is not timed; ours is timed end to end from
-the tables. Times are CPU seconds of this process (the machine may be shared). The default scale is the issue's: about 1500 samples, 50k ground-truth boxes and
+the tables. Times are CPU seconds of this process (the machine may be shared). The default scale is the
+issue's: about 1500 samples, 50k ground-truth boxes and
 200k predictions (the devkit needs tens of seconds for detection and many minutes for tracking).
 
     OMP_NUM_THREADS=1 python benchmarks/bench_eval.py [--scenes 38] [--skip-devkit-tracking]

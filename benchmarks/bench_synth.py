@@ -78,7 +78,8 @@ def report(root: Path) -> list[dict]:
           f"{np.mean(points > 0):.0%} of them with lidar points (median {np.median(points[points > 0]):.0f})")
     print(f"moving: {moving[first].mean():.1%} of objects, {moving.mean():.1%} of annotations "
           f"(devkit-rule speed > 0.5 m/s: {np.mean(speed > 0.5):.1%})")
-    print(f"{'class':22s} {'objects':>7s} {'moving':>7s} {'speed m/s (moving, median)':>27s} {'size spread l/w/h':>18s}")
+    print(f"{'class':22s} {'objects':>7s} {'moving':>7s} {'speed m/s (moving, median)':>27s} "
+          f"{'size spread l/w/h':>18s}")
     for c, name in enumerate(CLASSES):
         sel = first[labels[first] == c]
         spread = boxes[sel, 3:6].std(0) / boxes[sel, 3:6].mean(0)

@@ -73,7 +73,8 @@ def main() -> None:
     parser.add_argument("--config", help="the DORT config (e.g. the work dir's config.py)")
     parser.add_argument("--checkpoint")
     parser.add_argument("--split", default="val")
-    parser.add_argument("--batches", type=int, default=100, help="at most this many batches of the training loader's size")
+    parser.add_argument("--batches", type=int, default=100,
+                        help="at most this many batches of the training loader's size")
     parser.add_argument("--min-speed", type=float, default=0.0,
                         help="count only proposals matched to ground truth faster than this (m/s)")
     parser.add_argument("--cfg-options", nargs="+", action=CfgOptionsAction, default={}, metavar="KEY=VALUE",

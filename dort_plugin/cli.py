@@ -34,7 +34,8 @@ def _add_debug_flag(parser: argparse.ArgumentParser, top: bool) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="dort", description="DORT: recurrent refinement of dynamic objects for multi-camera 3D detection and tracking.")
+        prog="dort",
+        description="DORT: recurrent refinement of dynamic objects for multi-camera 3D detection and tracking.")
     parser.add_argument("--version", action="version", version=f"dort-plugin {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):

@@ -17,7 +17,8 @@ Semantics, as mmengine's:
 
 * A ``.py`` file is new-format when it has a ``with read_base():`` block, a relative import, or an
   import of a module outside the standard library (``from mmengine import Config`` excepted, as
-  in mmengine), and no ``_base_ =`` assignment (that makes it a classic config). A chain cannot mix the two formats (:class:`ConfigParsingError`).
+  in mmengine), and no ``_base_ =`` assignment (that makes it a classic config). A chain cannot mix the
+  two formats (:class:`ConfigParsingError`).
 * Each ``from <module> import ...`` inside ``read_base()`` loads that config file (``.x`` next to
   the file, ``..x`` one folder up, ``pkg.configs.x`` inside an installed package) and binds the
   names it imports (``*``: all of them); the base's values are placed before the file runs, so

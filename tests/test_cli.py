@@ -81,4 +81,5 @@ def test_console_script_runs():
         pytest.skip("the dort console script is not installed (pip install -e .)")
     result = subprocess.run([dort, "config", "print", str(SCHEDULE)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert "param_scheduler = [dict(type='MultiStepLR', by_epoch=True, milestones=[18, 22], gamma=0.1)]" in result.stdout
+    expected = "param_scheduler = [dict(type='MultiStepLR', by_epoch=True, milestones=[18, 22], gamma=0.1)]"
+    assert expected in result.stdout

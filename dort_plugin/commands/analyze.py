@@ -27,7 +27,8 @@ def run_depth_bias(args) -> int:
     summary = depth_bias_report(dataset.infos, args.out, args.gaps, args.moving_speed)
     print(f"{summary['num_objects']} objects, {summary['moving_share']:.1%} moving (> {args.moving_speed:g} m/s)")
     print("median |depth error| of static-assumption triangulation:")
-    header = "speed (m/s)".ljust(14) + "".join(f"gap {g} ({v['dt']:.1f}s)".rjust(16) for g, v in summary["gaps"].items())
+    header = "speed (m/s)".ljust(14) + "".join(f"gap {g} ({v['dt']:.1f}s)".rjust(16)
+                                               for g, v in summary["gaps"].items())
     print(header)
     edges = summary["speed_edges"]
     for k in range(len(edges) - 1):

@@ -86,7 +86,8 @@ def load_info_cache(path) -> tuple:
         try:
             payload = json.load(f)
         except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ValueError(f"info cache {path} is not valid JSON ({e}); rewrite it with `dort create-infos`") from None
+            raise ValueError(f"info cache {path} is not valid JSON ({e}); "
+                             "rewrite it with `dort create-infos`") from None
         except RecursionError:
             raise ValueError(f"info cache {path} is nested too deeply; rewrite it with `dort create-infos`") from None
     if not isinstance(payload, dict) or payload.get("metadata", {}).get("format") != FORMAT:

@@ -340,7 +340,8 @@ def submission_to_table(results: dict, tokens, tracking: bool = False, source: s
             if tracking:
                 tid = rec.get("tracking_id")
                 if not isinstance(tid, (str, int)) or isinstance(tid, bool) or str(tid) in seen_ids:
-                    raise SubmissionError(f"{where}: field 'tracking_id' {tid!r} must be a string, unique in the sample")
+                    raise SubmissionError(
+                        f"{where}: field 'tracking_id' {tid!r} must be a string, unique in the sample")
                 seen_ids.add(str(tid))
                 cols["track"].append(track_index.setdefault(str(tid), len(track_index)))
                 cols["attribute"].append(-1)

@@ -74,7 +74,8 @@ def test_resume_from_a_weights_only_file_names_the_missing_keys(tmp_path):
 def test_load_from_another_model_fails_and_a_partial_match_warns_with_counts(tmp_path, capsys):
     foreign = tmp_path / "foreign.pth"
     torch.save({"state_dict": {"backbone.conv1.weight": torch.zeros(3)}}, foreign)
-    with pytest.raises(ValueError, match=r"foreign.pth: none of its 1 keys matches the 4 keys of the model ToyRegressor"):
+    match = r"foreign.pth: none of its 1 keys matches the 4 keys of the model ToyRegressor"
+    with pytest.raises(ValueError, match=match):
         Runner(toy_cfg(tmp_path, load_from=str(foreign)), progress=False)
 
     Runner(toy_cfg(tmp_path / "a", train_cfg=dict(max_epochs=1)), progress=False).train()

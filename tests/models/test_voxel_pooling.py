@@ -23,7 +23,8 @@ def loop_reference(points, feats):
 
 def test_equals_loop_reference():
     g = torch.Generator().manual_seed(0)
-    points = torch.rand(2, 400, 3, generator=g, dtype=torch.float64) * torch.tensor([10.0, 8.0, 6.0], dtype=torch.float64) \
+    points = torch.rand(2, 400, 3, generator=g, dtype=torch.float64) \
+        * torch.tensor([10.0, 8.0, 6.0], dtype=torch.float64) \
         - torch.tensor([5.0, 4.0, 3.0], dtype=torch.float64)  # some points fall outside on each axis
     feats = torch.randn(2, 400, 5, generator=g, dtype=torch.float64)
     out = voxel_pool(points, feats, XB, YB, ZB)

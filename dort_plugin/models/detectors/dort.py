@@ -120,7 +120,8 @@ class DORT(BaseDetector):
                              "(the cache on disk belongs to one detector's weights)")
         self._cache = None
         if cache_detector_outputs:
-            self._cache = DetectorOutputCache(cache_dir, checkpoint_fingerprint(proposal_checkpoint) if cache_dir else None)
+            fingerprint = checkpoint_fingerprint(proposal_checkpoint) if cache_dir else None
+            self._cache = DetectorOutputCache(cache_dir, fingerprint)
 
     def set_epoch(self, epoch: int) -> None:
         """Forwards the training epoch to the noisy-GT augmentation (new noise each epoch)."""
@@ -170,7 +171,8 @@ class DORT(BaseDetector):
             props = self.get_proposals(batch, feats, training=False)
             fr = feats["dort_frustum"]
             for b, t in enumerate(tokens):
-                self._cache.put(t, dict(depth=fr["frustum"]["depth"][b].cpu(), context=fr["frustum"]["context"][b].cpu(),
+                self._cache.put(t, dict(depth=fr["frustum"]["depth"][b].cpu(),
+                                        context=fr["frustum"]["context"][b].cpu(),
                                         proposals={k: v.cpu() for k, v in props[b].items()},
                                         depth_bins=tuple(fr["depth_bins"]), stride=fr["stride"]))
         device = batch["img"].device

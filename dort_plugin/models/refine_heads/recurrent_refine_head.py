@@ -4,7 +4,8 @@ Each iteration extracts the local volumes of the current box estimates in every 
 cost volume per frame ``[V_t(p), V_{t-Δt}(T_obj T_ego p)]`` (for the current frame its own volume,
 ``[V_t, V_t]``; a constant channel carries Δt so the net can turn displacement into velocity),
 optionally adds their per-cell feature correlation (``cost='concat_corr'``), predicts per-frame
-residuals with a Laplacian uncertainty, fuses them (Eq. 9), and updates the boxes. The past boxes follow from the updated velocity by constant velocity inside the extractor.
+residuals with a Laplacian uncertainty, fuses them (Eq. 9), and updates the boxes. The past boxes follow
+from the updated velocity by constant velocity inside the extractor.
 Boxes are detached between iterations, as RAFT does, so each iteration learns to improve the
 estimate it is given. The score of a refined box is the proposal's score (not learned).
 """
