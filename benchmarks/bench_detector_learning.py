@@ -33,10 +33,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from registry import CfgOptionsAction, Config  # noqa: E402
-
 from dort_plugin import demo  # noqa: E402
 from dort_plugin.engine.runner import Runner  # noqa: E402
+from registry import CfgOptionsAction, Config  # noqa: E402
 
 CONFIGS = {
     "bevdepth": "configs/bevdepth/bevdepth_r18_synthetic.py",

@@ -28,8 +28,7 @@ from dort_plugin.datasets.classes import CLASSES  # noqa: E402
 from dort_plugin.evaluation.detection import DETECTION_CONFIG, evaluate_detection  # noqa: E402
 from dort_plugin.evaluation.table import filter_boxes  # noqa: E402
 from dort_plugin.evaluation.tracking import TRACKING_CONFIG, evaluate_tracking  # noqa: E402
-from tests.evaluation.devkit_oracle import (devkit_detection, devkit_tracking,  # noqa: E402
-                                            random_scenes)
+from tests.evaluation.devkit_oracle import devkit_detection, devkit_tracking, random_scenes  # noqa: E402
 
 
 def _max_diff(ours, ref) -> float:

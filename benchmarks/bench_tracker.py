@@ -19,10 +19,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from dort_plugin.datasets.classes import CLASSES  # noqa: E402
+from dort_plugin.datasets.classes import (
+    CLASSES,  # noqa: E402
+    TRACKING_CLASSES,  # noqa: E402
+)
 from dort_plugin.structures.transforms import make_transform, yaw_to_quaternion  # noqa: E402
 from dort_plugin.tracking import Tracker  # noqa: E402
-from dort_plugin.datasets.classes import TRACKING_CLASSES  # noqa: E402
 
 TARGET_FPS = 5000.0
 

@@ -30,15 +30,18 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from dort_plugin.tracking.offline import sample_order  # noqa: E402
 from dort_plugin.datasets.classes import CAMERAS  # noqa: E402
 from dort_plugin.evaluation.gt import load_split_infos  # noqa: E402
 from dort_plugin.evaluation.metric import evaluate_tracking_table  # noqa: E402
-from dort_plugin.evaluation.submission import (load_submission, predictions_to_table,  # noqa: E402
-                                               table_to_reference_boxes)
+from dort_plugin.evaluation.submission import (  # noqa: E402
+    load_submission,
+    predictions_to_table,
+    table_to_reference_boxes,
+)
 from dort_plugin.models.detectors.noisy_gt import NoisyGTProposals  # noqa: E402
 from dort_plugin.tracking import Tracker  # noqa: E402
 from dort_plugin.tracking.baselines import CenterPointTracker, SimpleTrackTracker  # noqa: E402
+from dort_plugin.tracking.offline import sample_order  # noqa: E402
 
 VERSION = "v1.0-trainval"
 # configs/noisy_gt/noisy_gt_synthetic.py's noise (×1); ×2 doubles every entry.

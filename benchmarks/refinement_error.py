@@ -25,11 +25,12 @@ from pathlib import Path
 
 import torch
 
+# The val batches with annotations, as the probes read them; the smoke mode's untrained models.
+from probe_frustum_signal import SMOKE_CFG_OPTIONS, batches, smoke_setup, untrained_checkpoint
+
 from dort_plugin import demo
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner
-# The val batches with annotations, as the probes read them; the smoke mode's untrained models.
-from probe_frustum_signal import SMOKE_CFG_OPTIONS, batches, smoke_setup, untrained_checkpoint
 from registry import CfgOptionsAction, Config
 
 BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))

@@ -9,10 +9,20 @@ from .build import build_from_cfg
 from .cfg_options import CfgOptionsAction, parse_cfg_options
 from .config import Config
 from .config_dict import ConfigDict
-from .errors import (BuildError, ConfigError, ConfigFileNotFoundError, ConfigImportError,
-                     ConfigKeyError, ConfigModuleNotFoundError, ConfigParsingError,
-                     ConfigSyntaxError, ConfigTypeError, DuplicateRegistrationError,
-                     RegistryError, UnknownTypeError)
+from .errors import (
+    BuildError,
+    ConfigError,
+    ConfigFileNotFoundError,
+    ConfigImportError,
+    ConfigKeyError,
+    ConfigModuleNotFoundError,
+    ConfigParsingError,
+    ConfigSyntaxError,
+    ConfigTypeError,
+    DuplicateRegistrationError,
+    RegistryError,
+    UnknownTypeError,
+)
 from .lazy_import import LazyImport
 from .registry import Registry
 

@@ -6,8 +6,7 @@ import warnings
 from typing import Any, Iterator, Optional
 
 from .config_dict import ConfigDict
-from .config_loader import (CUSTOM_IMPORTS_KEY, LoadOptions, load_file, load_text,
-                            merge_custom_imports, split_imports)
+from .config_loader import CUSTOM_IMPORTS_KEY, LoadOptions, load_file, load_text, merge_custom_imports, split_imports
 from .errors import ConfigError, ConfigImportError, ConfigKeyError, ConfigTypeError
 from .formats import dump_json, dump_yaml
 from .merge import merge_into, set_by_dotted_keys

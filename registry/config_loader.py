@@ -33,7 +33,7 @@ import warnings
 from typing import Any, Dict, List, Optional, Tuple
 
 from .config_dict import ConfigDict, to_config_dict
-from .errors import (ConfigError, ConfigFileNotFoundError, ConfigKeyError, ConfigParsingError)
+from .errors import ConfigError, ConfigFileNotFoundError, ConfigKeyError, ConfigParsingError
 from .formats import load_json, load_yaml
 from .limits import check_size
 from .merge import DELETE_KEY, merge_into, strip_delete

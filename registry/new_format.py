@@ -41,8 +41,7 @@ import types
 from typing import Any, Dict, Set, Tuple
 
 from .config_dict import ConfigDict, to_config_dict, to_plain
-from .errors import (ConfigError, ConfigFileNotFoundError, ConfigKeyError, ConfigParsingError,
-                     ConfigSyntaxError)
+from .errors import ConfigError, ConfigFileNotFoundError, ConfigKeyError, ConfigParsingError, ConfigSyntaxError
 from .lazy_import import LazyProxy, resolve_proxies
 from .limits import check_size
 from .packages import package_folder

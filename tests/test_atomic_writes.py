@@ -57,6 +57,7 @@ def test_create_infos_keeps_the_previous_cache(synthetic_root, previous_file, tm
 def results_file(synthetic_root, tmp_path_factory):
     """A detection result file of the val split (unrestricted)."""
     import numpy as np
+
     from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
     from dort_plugin.evaluation.submission import predictions_to_submission, write_submission
     infos = NuScenesDataset(synthetic_root, VERSION, "val").infos
@@ -89,6 +90,7 @@ def write_big(writer: str, out) -> None:
         save_info_cache(out, [], {"pad": "x" * 10000})
     elif writer == "atomic_torch_save":  # every checkpoint
         import torch
+
         from dort_plugin.engine.checkpoint import atomic_torch_save
         atomic_torch_save({"w": torch.zeros(10000)}, out)
 

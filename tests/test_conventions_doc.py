@@ -3,8 +3,7 @@ import re
 from pathlib import Path
 
 from dort_plugin import registry
-from dort_plugin.datasets.classes import ATTRIBUTES, CAMERAS, CLASSES
-from dort_plugin.datasets.classes import TRACKING_CLASSES
+from dort_plugin.datasets.classes import ATTRIBUTES, CAMERAS, CLASSES, TRACKING_CLASSES
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "conventions.md").read_text()
 

@@ -17,9 +17,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dort_plugin.utils import dist
     from dort_plugin.engine.launch import load_config
     from dort_plugin.engine.runner import Runner, TrainingInterrupted
+    from dort_plugin.utils import dist
 
     cfg = load_config(args)
     runner = Runner(cfg, work_dir=cfg.work_dir, seed=args.seed, resume=args.resume, device=args.device,

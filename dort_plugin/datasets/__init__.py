@@ -2,8 +2,8 @@
 
 Importing the package registers its components (datasets, transforms).
 """
+from . import samplers, transforms  # noqa: F401  (register the samplers and pipeline transforms)
 from .nuscenes_dataset import NuScenesDataset  # registers it in DATASETS
 from .nuscenes_reader import NuScenesDataError, NuScenesReader
-from . import samplers, transforms  # noqa: F401  (register the samplers and pipeline transforms)
 
 __all__ = ["NuScenesDataError", "NuScenesDataset", "NuScenesReader"]

@@ -16,8 +16,8 @@ import numpy as np
 from torch.utils.data import Sampler
 
 from dort_plugin.datasets.classes import CLASSES
-from dort_plugin.utils.dist import get_rank, get_world_size
 from dort_plugin.registry import DATASETS
+from dort_plugin.utils.dist import get_rank, get_world_size
 
 
 class _ShardedSampler(Sampler):

@@ -1,9 +1,9 @@
 """``CheckpointHook``: when the runner writes checkpoints during training, and how many it keeps."""
 from __future__ import annotations
 
+from dort_plugin.registry import HOOKS
 from registry import ConfigError
 
-from dort_plugin.registry import HOOKS
 from .cfg_values import config_int
 from .checkpoint import prune_checkpoints
 from .hooks import Hook

@@ -15,6 +15,7 @@ from __future__ import annotations
 import torch
 
 from dort_plugin.registry import HOOKS
+
 from .hooks import Hook
 
 

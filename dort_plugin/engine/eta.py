@@ -11,6 +11,7 @@ import time
 
 from dort_plugin.registry import HOOKS
 from dort_plugin.utils import dist
+
 from .hooks import Hook
 
 

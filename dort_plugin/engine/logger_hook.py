@@ -5,6 +5,7 @@ import time
 
 from dort_plugin.registry import HOOKS
 from dort_plugin.utils import dist
+
 from .cfg_values import config_int
 from .hooks import Hook
 

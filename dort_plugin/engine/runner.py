@@ -41,10 +41,18 @@ from tqdm import tqdm
 from dort_plugin.registry import DATASETS, HOOKS, METRICS, MODELS
 from dort_plugin.utils import dist
 from registry import ConfigError
+
 from . import ema  # noqa: F401  (registers EMAHook)
 from .cfg_values import config_int, config_section
-from .checkpoint import (atomic_torch_save, check_resume_state, find_resume_checkpoint, get_rng_states,
-                         load_checkpoint, remove_stale_checkpoint_temporaries, set_rng_states)
+from .checkpoint import (
+    atomic_torch_save,
+    check_resume_state,
+    find_resume_checkpoint,
+    get_rng_states,
+    load_checkpoint,
+    remove_stale_checkpoint_temporaries,
+    set_rng_states,
+)
 from .checkpoint_hook import CheckpointHook
 from .logger_hook import LoggerHook
 from .loops import TRAIN_CFG_KEYS, TrainLoop, move_to_device

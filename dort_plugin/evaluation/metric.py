@@ -12,8 +12,12 @@ import time
 from dort_plugin.datasets.classes import CLASSES
 from dort_plugin.evaluation.detection import DETECTION_CONFIG, TP_METRIC_NAMES, evaluate_detection
 from dort_plugin.evaluation.gt import SampleIndex, gt_table
-from dort_plugin.evaluation.submission import (default_meta, predictions_to_submission,
-                                               predictions_to_table, write_submission)
+from dort_plugin.evaluation.submission import (
+    default_meta,
+    predictions_to_submission,
+    predictions_to_table,
+    write_submission,
+)
 from dort_plugin.evaluation.table import BoxTable, filter_boxes
 from dort_plugin.evaluation.tracking import TRACKING_CONFIG, evaluate_tracking
 from dort_plugin.registry import METRICS

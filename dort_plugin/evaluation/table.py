@@ -13,7 +13,6 @@ import numpy as np
 
 from dort_plugin.structures.transforms import quaternion_to_matrix
 
-
 # Per-row column: (width or None for a scalar column, dtype, default value).
 _COLUMNS = {
     "sample": (None, np.int64, 0), "translation": (3, np.float64, 0.0), "size": (3, np.float64, 1.0),

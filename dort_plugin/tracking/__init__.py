@@ -3,8 +3,7 @@
 Importing the package registers ``Tracker``, ``DetectionPreprocessor`` and
 ``ConstantVelocityKalman`` in ``TASK_UTILS`` and ``TrackerHook`` in ``HOOKS``.
 """
-from dort_plugin.tracking import association, class_params, life_cycle, motion_model, preprocess
-from dort_plugin.tracking import hook, tracker
+from dort_plugin.tracking import association, class_params, hook, life_cycle, motion_model, preprocess, tracker
 from dort_plugin.tracking.hook import TrackerHook
 from dort_plugin.tracking.tracker import Tracker
 

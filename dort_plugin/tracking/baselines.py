@@ -22,7 +22,6 @@ from dort_plugin.datasets.classes import CLASSES, TRACKING_CLASSES
 from dort_plugin.structures.boxes import bev_corners
 from dort_plugin.structures.iou import bev_iou_aligned
 from dort_plugin.structures.transforms import invert_transform
-from dort_plugin.tracking.association import detections_in_previous_frame
 from dort_plugin.tracking.class_params import DEFAULT_DISTANCE_GATES, per_class
 from dort_plugin.tracking.motion_model import ConstantVelocityKalman
 from dort_plugin.tracking.preprocess import DetectionPreprocessor

@@ -4,12 +4,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dort_plugin.utils import dist
 from dort_plugin.engine.hooks import Hook
 from dort_plugin.evaluation.submission import default_meta, prediction_to_records, write_submission
 from dort_plugin.registry import HOOKS, TASK_UTILS
 from dort_plugin.structures.backend import to_numpy
 from dort_plugin.tracking.tracker import Tracker
+from dort_plugin.utils import dist
 
 
 @HOOKS.register_module()

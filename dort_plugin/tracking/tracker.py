@@ -24,8 +24,12 @@ import numpy as np
 from dort_plugin.datasets.classes import CLASSES, TRACKING_CLASSES
 from dort_plugin.registry import TASK_UTILS
 from dort_plugin.structures.transforms import invert_transform
-from dort_plugin.tracking.association import (detections_in_previous_frame, distance_matrix,
-                                              greedy_match, mahalanobis_matrix)
+from dort_plugin.tracking.association import (
+    detections_in_previous_frame,
+    distance_matrix,
+    greedy_match,
+    mahalanobis_matrix,
+)
 from dort_plugin.tracking.class_params import DEFAULT_DISTANCE_GATES, per_class
 from dort_plugin.tracking.life_cycle import LifeCycle, Tracks
 from dort_plugin.tracking.preprocess import DetectionPreprocessor

@@ -9,8 +9,17 @@ import cv2
 import numpy as np
 
 from dort_plugin.structures.boxes import bev_corners
-from dort_plugin.vis.colors import (CLASS_COLORS, EGO_COLOR, GRID_COLOR, GT_COLOR, PANEL_COLOR, PRED_COLOR,
-                                    PROPOSAL_COLOR, TEXT_COLOR, track_color)
+from dort_plugin.vis.colors import (
+    CLASS_COLORS,
+    EGO_COLOR,
+    GRID_COLOR,
+    GT_COLOR,
+    PANEL_COLOR,
+    PRED_COLOR,
+    PROPOSAL_COLOR,
+    TEXT_COLOR,
+    track_color,
+)
 from dort_plugin.vis.legend import FONT
 
 # Margins (pixels) that hold the metre axes: left and bottom carry the tick labels. The sums

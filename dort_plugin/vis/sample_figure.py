@@ -6,8 +6,16 @@ import numpy as np
 from dort_plugin.datasets.classes import CLASSES
 from dort_plugin.vis.bev import AXIS_MARGINS, draw_bev
 from dort_plugin.vis.camera_tiles import draw_camera_tiles
-from dort_plugin.vis.colors import (CLASS_COLORS, EGO_COLOR, GT_COLOR, PANEL_COLOR, PRED_COLOR, PROPOSAL_COLOR,
-                                    TEXT_COLOR, track_color)
+from dort_plugin.vis.colors import (
+    CLASS_COLORS,
+    EGO_COLOR,
+    GT_COLOR,
+    PANEL_COLOR,
+    PRED_COLOR,
+    PROPOSAL_COLOR,
+    TEXT_COLOR,
+    track_color,
+)
 from dort_plugin.vis.legend import LegendEntry, with_legend
 
 

@@ -21,8 +21,13 @@ from nuscenes.utils.data_classes import LidarPointCloud  # noqa: E402
 from nuscenes.utils.geometry_utils import points_in_box  # noqa: E402
 from pyquaternion import Quaternion  # noqa: E402
 
-from tests.conftest import (SYNTHETIC_IMAGE_SIZE, SYNTHETIC_SAMPLES_PER_SCENE, SYNTHETIC_SCENES,  # noqa: E402
-                            SYNTHETIC_SEED, SYNTHETIC_VERSION)
+from tests.conftest import (  # noqa: E402
+    SYNTHETIC_IMAGE_SIZE,
+    SYNTHETIC_SAMPLES_PER_SCENE,
+    SYNTHETIC_SCENES,
+    SYNTHETIC_SEED,
+    SYNTHETIC_VERSION,
+)
 
 MOVING_ATTRIBUTES = {"vehicle.moving", "cycle.with_rider", "pedestrian.moving"}
 

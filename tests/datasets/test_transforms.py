@@ -14,9 +14,17 @@ from hypothesis import strategies as st
 
 from dort_plugin.datasets.classes import CAMERAS, CLASSES
 from dort_plugin.datasets.collate import collate
-from dort_plugin.datasets.transforms import (BEVAug3D, ImageAug3D, LoadAnnotations3D, LoadMultiViewImages,
-                                             NormalizeMultiViewImages, PointsToDepthTargets,
-                                             bda_matrix, depth_map, ida_matrix)
+from dort_plugin.datasets.transforms import (
+    BEVAug3D,
+    ImageAug3D,
+    LoadAnnotations3D,
+    LoadMultiViewImages,
+    NormalizeMultiViewImages,
+    PointsToDepthTargets,
+    bda_matrix,
+    depth_map,
+    ida_matrix,
+)
 from dort_plugin.registry import TRANSFORMS
 from dort_plugin.structures.transforms import invert_transform, make_transform, yaw_to_quaternion
 

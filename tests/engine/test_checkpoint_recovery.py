@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 import torch
-
 import toy_components  # noqa: F401  (registers the toy task; pytest puts this folder on sys.path)
+from test_resume import final_weights, toy_cfg
+
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner, TrainingInterrupted
 from registry import ConfigError
-from test_resume import final_weights, toy_cfg
 
 HERE = Path(__file__).parent
 ROOT = HERE.parents[1]

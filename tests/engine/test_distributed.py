@@ -2,12 +2,12 @@
 same loss curve."""
 import json
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-import socket
 
 HERE = Path(__file__).parent
 

@@ -1,13 +1,13 @@
 """EMAHook: checkpoints hold the moving average of the weights, and resume exactly."""
 import pytest
 import torch
+from test_resume import toy_cfg
 
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.ema import EMAHook
 from dort_plugin.engine.hooks import Hook
 from dort_plugin.engine.runner import Runner
 from dort_plugin.registry import HOOKS
-from test_resume import toy_cfg
 
 
 @HOOKS.register_module(force=True)

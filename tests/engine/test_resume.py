@@ -1,10 +1,10 @@
 """Killing a run mid-epoch and resuming gives the same final weights as an uninterrupted run."""
 import pytest
 import torch
-
-from dort_plugin.engine.runner import Runner
-from dort_plugin.engine.checkpoint import load_checkpoint
 import toy_components  # noqa: F401  (registers the toy task; pytest puts this folder on sys.path)
+
+from dort_plugin.engine.checkpoint import load_checkpoint
+from dort_plugin.engine.runner import Runner
 
 
 def toy_cfg(work_dir, **extra):

@@ -4,10 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from dort_plugin.datasets.classes import CLASSES, DEFAULT_ATTRIBUTE
+from dort_plugin.datasets.classes import CLASSES, DEFAULT_ATTRIBUTE, TRACKING_CLASSES
 from dort_plugin.evaluation.gt import SampleIndex, gt_table
 from dort_plugin.evaluation.table import filter_boxes
-from dort_plugin.datasets.classes import TRACKING_CLASSES
 from dort_plugin.registry import METRICS
 from dort_plugin.structures.boxes import transform_boxes
 from dort_plugin.structures.transforms import invert_transform

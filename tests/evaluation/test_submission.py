@@ -7,10 +7,17 @@ import pytest
 import torch
 
 from dort_plugin.datasets.classes import CLASSES
-from dort_plugin.evaluation.submission import (SubmissionError, attribute_names, load_submission,
-                                               prediction_to_records, predictions_to_submission,
-                                               predictions_to_table, submission_to_table,
-                                               table_to_reference_boxes, write_submission)
+from dort_plugin.evaluation.submission import (
+    SubmissionError,
+    attribute_names,
+    load_submission,
+    prediction_to_records,
+    predictions_to_submission,
+    predictions_to_table,
+    submission_to_table,
+    table_to_reference_boxes,
+    write_submission,
+)
 
 
 def ego_pose(yaw, tx, ty, tz=0.0):

@@ -1,11 +1,11 @@
 """BEVDepth detector: the frustum contract, losses, a few optimisation steps, bda undone in predict."""
 import pytest
 import torch
+from tiny_bevdepth import C, tiny_batch, tiny_cfg  # pytest puts this folder on sys.path
 
 import dort_plugin.models  # noqa: F401  (registers the components)
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.boxes import transform_boxes
-from tiny_bevdepth import C, tiny_batch, tiny_cfg  # pytest puts this folder on sys.path
 
 
 @pytest.mark.parametrize("t", [1, 2])

@@ -10,13 +10,13 @@ import math
 import numpy as np
 import pytest
 import torch
+from tiny_bevdepth import tiny_cfg  # pytest puts this folder on sys.path
 
 import dort_plugin.models  # noqa: F401  (registers the components)
 from dort_plugin.datasets.collate import collate
 from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
 from dort_plugin.models.view_transformers import LSSViewTransformer, depth_targets
 from dort_plugin.registry import MODELS
-from tiny_bevdepth import tiny_cfg  # pytest puts this folder on sys.path
 
 GRID = (-32.0, 32.0, 0.8)  # BEV grid of the model
 FINE = (-32.0, 32.0, 0.4)  # BEV grid of the geometry check

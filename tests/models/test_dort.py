@@ -3,10 +3,10 @@ import copy
 
 import pytest
 import torch
+from tiny_bevdepth import C, tiny_batch, tiny_cfg  # pytest puts this folder on sys.path
 
 import dort_plugin.models  # noqa: F401  (registers the components)
 from dort_plugin.registry import MODELS
-from tiny_bevdepth import C, tiny_batch, tiny_cfg  # pytest puts this folder on sys.path
 
 
 def dort_cfg(freeze=True, motion="pred", source="detector", **kw):

@@ -5,12 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from doc_pages import install_page_files, page_files  # pytest puts this folder on sys.path
 
 import dort_plugin.datasets  # noqa: F401  (registers the dataset and transforms)
 import dort_plugin.models  # noqa: F401  (registers the components)
 from dort_plugin.datasets.collate import collate
 from dort_plugin.registry import DATASETS, MODELS
-from doc_pages import install_page_files, page_files  # pytest puts this folder on sys.path
 from registry import Config
 
 ROOT = Path(__file__).resolve().parents[2]

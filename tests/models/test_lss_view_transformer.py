@@ -4,8 +4,7 @@ import math
 import pytest
 import torch
 
-from dort_plugin.models.view_transformers import (LSSViewTransformer, camera_params, depth_bin_centers,
-                                                  frustum_points)
+from dort_plugin.models.view_transformers import LSSViewTransformer, camera_params, depth_bin_centers, frustum_points
 from dort_plugin.structures.camera import project_points
 
 K = torch.tensor([[100.0, 0.0, 32.0], [0.0, 100.0, 16.0], [0.0, 0.0, 1.0]])

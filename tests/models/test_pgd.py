@@ -3,10 +3,10 @@ import math
 
 import pytest
 import torch
+from test_pgd_head import IMG_H, IMG_W, camera_rig, scene_boxes
 
 import dort_plugin.models  # noqa: F401  (registers the detector and its parts)
 from dort_plugin.registry import MODELS
-from test_pgd_head import IMG_H, IMG_W, camera_rig, scene_boxes
 
 TINY_PGD = dict(
     type="PGD",

@@ -145,5 +145,6 @@ def test_update_and_merge_of_base_dicts():
 ])
 def test_format_detection(source, new):
     import ast
+
     from registry.new_format import is_new_format
     assert is_new_format(ast.parse(source)) is new

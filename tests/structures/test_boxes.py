@@ -5,8 +5,14 @@ import pytest
 import torch
 
 from dort_plugin.structures import transforms as tf
-from dort_plugin.structures.boxes import (bev_corners, box_corners, check_boxes, limit_yaw,
-                                          shift_boxes_in_time, transform_boxes)
+from dort_plugin.structures.boxes import (
+    bev_corners,
+    box_corners,
+    check_boxes,
+    limit_yaw,
+    shift_boxes_in_time,
+    transform_boxes,
+)
 
 
 def random_boxes(rng, n):

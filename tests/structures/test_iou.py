@@ -7,8 +7,14 @@ import trimesh
 from shapely.geometry import Polygon
 
 from dort_plugin.structures.boxes import bev_corners, box_corners
-from dort_plugin.structures.iou import (bev_iou, bev_iou_aligned, convex_intersection_area,
-                                        iou_3d, iou_3d_aligned, iou_3d_bounds)
+from dort_plugin.structures.iou import (
+    bev_iou,
+    bev_iou_aligned,
+    convex_intersection_area,
+    iou_3d,
+    iou_3d_aligned,
+    iou_3d_bounds,
+)
 
 
 def box(x=0.0, y=0.0, z=0.0, l=1.0, w=1.0, h=1.0, yaw=0.0):

@@ -1,9 +1,9 @@
 """The reference trackers of benchmarks/bench_tracking.py."""
 import numpy as np
 import pytest
+from tracking_scenes import CAR, PEDESTRIAN, make_frames, run
 
 from dort_plugin.tracking.baselines import CenterPointTracker, SimpleTrackTracker, bev_giou_aligned
-from tracking_scenes import CAR, PEDESTRIAN, make_frames, run
 
 TIMES = np.arange(10) * 0.5
 

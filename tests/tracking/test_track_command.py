@@ -3,11 +3,10 @@ import numpy as np
 import pytest
 
 from dort_plugin.cli import main
-from dort_plugin.tracking.offline import sample_order
 from dort_plugin.evaluation.gt import load_split_infos
-from dort_plugin.evaluation.submission import (predictions_to_submission, read_submission,
-                                               write_submission)
+from dort_plugin.evaluation.submission import predictions_to_submission, read_submission, write_submission
 from dort_plugin.tracking import TrackerHook
+from dort_plugin.tracking.offline import sample_order
 
 SPLIT = "train"  # 3 scenes of the synthetic fixture
 

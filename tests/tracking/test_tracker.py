@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from tracking_scenes import BARRIER, CAR, PEDESTRIAN, make_frames, run
 
 from dort_plugin.registry import TASK_UTILS
 from dort_plugin.tracking import Tracker
-from tracking_scenes import BARRIER, CAR, PEDESTRIAN, make_frames, run
 
 TIMES = np.arange(14) * 0.5  # 2 Hz keyframes
 

@@ -3,11 +3,11 @@ import json
 import numpy as np
 import pytest
 import torch
+from tracking_scenes import BARRIER, CAR, PEDESTRIAN, make_frames
 
 from dort_plugin.evaluation.submission import read_submission
 from dort_plugin.registry import HOOKS
 from dort_plugin.structures.boxes import transform_boxes
-from tracking_scenes import BARRIER, CAR, PEDESTRIAN, make_frames
 
 OBJECTS = [(CAR, (0.0, 10.0), (5.0, 0.0)), (PEDESTRIAN, (8.0, -3.0), (0.0, 1.0)),
            (BARRIER, (3.0, 3.0), (0.0, 0.0))]
@@ -123,12 +123,11 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
 
     import dort_plugin.datasets  # noqa: F401  (registers the dataset and transforms)
     import dort_plugin.models  # noqa: F401  (registers NoisyGTProposals)
-    from dort_plugin.tracking.offline import sample_order
     from dort_plugin.engine.runner import Runner
     from dort_plugin.evaluation.metric import evaluate_tracking_table
-    from dort_plugin.evaluation.submission import (default_meta, predictions_to_table,
-                                                   submission_to_table)
+    from dort_plugin.evaluation.submission import default_meta, predictions_to_table, submission_to_table
     from dort_plugin.evaluation.tracking import TRACKING_CONFIG
+    from dort_plugin.tracking.offline import sample_order
     from registry import Config
 
     cfg = Config.fromfile(str(Path(__file__).resolve().parents[2]
@@ -199,10 +198,10 @@ def test_runner_with_tracker_hook_and_tracking_metric_on_noise_free_proposals(sy
 
 
 def test_metric_reads_track_scores_of_tracked_predictions(synthetic_root):
-    from dort_plugin.tracking.offline import sample_order
     from dort_plugin.evaluation.gt import load_split_infos
     from dort_plugin.evaluation.metric import NuScenesMetric, evaluate_tracking_table
     from dort_plugin.evaluation.submission import predictions_to_table
+    from dort_plugin.tracking.offline import sample_order
 
     infos = load_split_infos(synthetic_root, "v1.0-trainval", "all")
     rng = np.random.default_rng(0)

@@ -1,10 +1,10 @@
 """The second (low-score) association stage, Mahalanobis gating and the config checks."""
 import numpy as np
 import pytest
+from tracking_scenes import CAR, PEDESTRIAN, make_frames, run
 
 from dort_plugin.tracking import Tracker
 from dort_plugin.tracking.association import greedy_match, mahalanobis_matrix
-from tracking_scenes import CAR, PEDESTRIAN, make_frames, run
 
 TIMES = np.arange(10) * 0.5
 

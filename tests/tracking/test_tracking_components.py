@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from dort_plugin.structures.transforms import make_transform, yaw_to_quaternion
-from dort_plugin.tracking.association import (detections_in_previous_frame, distance_matrix,
-                                              greedy_match)
+from dort_plugin.tracking.association import detections_in_previous_frame, distance_matrix, greedy_match
 from dort_plugin.tracking.class_params import per_class
 from dort_plugin.tracking.life_cycle import LifeCycle, Tracks
 from dort_plugin.tracking.motion_model import ConstantVelocityKalman

@@ -5,12 +5,11 @@ import cv2
 import numpy as np
 import pytest
 
-from dort_plugin.cli import main
 from dort_plugin.apis.visualize import load_predictions, read_results
+from dort_plugin.cli import main
+from dort_plugin.datasets.classes import CLASSES, TRACKING_CLASSES
 from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
-from dort_plugin.datasets.classes import CLASSES
 from dort_plugin.evaluation.submission import predictions_to_submission, write_submission
-from dort_plugin.datasets.classes import TRACKING_CLASSES
 from dort_plugin.vis.colors import GT_COLOR, PRED_COLOR
 
 

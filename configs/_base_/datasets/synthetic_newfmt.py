@@ -2,9 +2,15 @@
 # imported as classes (lazily: loading the config imports nothing; building resolves them).
 from mmengine.config import read_base
 
-from dort_plugin.datasets.transforms import (BEVAug3D, ImageAug3D, LoadAnnotations3D,
-                                             LoadMultiViewImages, NormalizeMultiViewImages,
-                                             PackDetInputs, PointsToDepthTargets)
+from dort_plugin.datasets.transforms import (
+    BEVAug3D,
+    ImageAug3D,
+    LoadAnnotations3D,
+    LoadMultiViewImages,
+    NormalizeMultiViewImages,
+    PackDetInputs,
+    PointsToDepthTargets,
+)
 
 with read_base():
     from .nuscenes import *

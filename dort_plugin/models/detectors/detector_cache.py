@@ -16,8 +16,6 @@ import os
 import re
 from pathlib import Path
 
-import torch
-
 from dort_plugin.utils.checkpoint_io import atomic_torch_save, load_checkpoint
 
 

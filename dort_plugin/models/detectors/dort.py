@@ -29,9 +29,10 @@ import contextlib
 
 import torch
 
-from dort_plugin.utils.checkpoint_io import load_checkpoint
 from dort_plugin.models.base_detector import BaseDetector
 from dort_plugin.registry import MODELS, TASK_UTILS
+from dort_plugin.utils.checkpoint_io import load_checkpoint
+
 from .detector_cache import DetectorOutputCache, checkpoint_fingerprint
 
 PROPOSAL_SOURCES = ("detector", "noisy_gt", "both")

@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
+
 from .fusion import FUSIONS, fuse_estimates, fusion_weights
 from .refine_net import DecoupledRefineNet, RefineNet
 

@@ -23,6 +23,7 @@ from torch import nn
 
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.camera import project_points
+
 from .frustum_sampling import sample_lifted_frustum
 
 MOTIONS = ("pred", "static", "gt")
