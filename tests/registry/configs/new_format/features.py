@@ -6,8 +6,7 @@ from mmengine.dataset import DefaultSampler as Sampler
 
 with read_base():
     from ._base_.detector import *
-    from ._base_.runtime import optim_wrapper
-    from ._base_.runtime import seed as base_seed
+    from ._base_.runtime import optim_wrapper, seed as base_seed
 
 model.backbone.depth = 18
 model.merge(dict(neck=dict(channels=[32, 64]), head=dict(type='Head', num_classes=10),

@@ -4,8 +4,8 @@
 from mmengine.config import read_base
 
 with read_base():
-    from ._base_.detector import model
     from ._base_.runtime import *
+    from ._base_.detector import model
 
 optim_wrapper.update(dict(optimizer=dict(lr=0.5), clip_grad=dict(max_norm=10)))
 default_hooks.merge(dict(_delete_=True, timer=dict(interval=1)))
