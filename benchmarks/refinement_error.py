@@ -25,11 +25,12 @@ from pathlib import Path
 
 import torch
 
+# The val batches with annotations, as the probes read them; the smoke mode's untrained models.
+from probe_frustum_signal import SMOKE_CFG_OPTIONS, batches, smoke_setup, untrained_checkpoint
+
 from dort_plugin import demo
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner
-# The val batches with annotations, as the probes read them; the smoke mode's untrained models.
-from probe_frustum_signal import SMOKE_CFG_OPTIONS, batches, smoke_setup, untrained_checkpoint
 from registry import CfgOptionsAction, Config
 
 BINS = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0))
@@ -73,7 +74,8 @@ def main() -> None:
     parser.add_argument("--config", help="the DORT config (e.g. the work dir's config.py)")
     parser.add_argument("--checkpoint")
     parser.add_argument("--split", default="val")
-    parser.add_argument("--batches", type=int, default=100, help="at most this many batches of the training loader's size")
+    parser.add_argument("--batches", type=int, default=100,
+                        help="at most this many batches of the training loader's size")
     parser.add_argument("--min-speed", type=float, default=0.0,
                         help="count only proposals matched to ground truth faster than this (m/s)")
     parser.add_argument("--cfg-options", nargs="+", action=CfgOptionsAction, default={}, metavar="KEY=VALUE",

@@ -28,9 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dort_plugin.datasets.classes import ATTRIBUTES, CLASSES, DEFAULT_ATTRIBUTE
+from dort_plugin.datasets.classes import ATTRIBUTES, CLASSES, DEFAULT_ATTRIBUTE, TRACKING_CLASSES
 from dort_plugin.evaluation.table import BoxTable
-from dort_plugin.evaluation.tracking import TRACKING_CLASSES
 from dort_plugin.structures.backend import to_numpy
 from dort_plugin.structures.boxes import transform_boxes
 from dort_plugin.structures.transforms import invert_transform, quaternion_yaw, yaw_to_quaternion
@@ -341,7 +340,8 @@ def submission_to_table(results: dict, tokens, tracking: bool = False, source: s
             if tracking:
                 tid = rec.get("tracking_id")
                 if not isinstance(tid, (str, int)) or isinstance(tid, bool) or str(tid) in seen_ids:
-                    raise SubmissionError(f"{where}: field 'tracking_id' {tid!r} must be a string, unique in the sample")
+                    raise SubmissionError(
+                        f"{where}: field 'tracking_id' {tid!r} must be a string, unique in the sample")
                 seen_ids.add(str(tid))
                 cols["track"].append(track_index.setdefault(str(tid), len(track_index)))
                 cols["attribute"].append(-1)

@@ -1,10 +1,10 @@
 """A checkpoint write that fails half-way leaves the previous checkpoint intact (issue 22)."""
 import pytest
 import torch
+from test_resume import toy_cfg
 
 from dort_plugin.engine.checkpoint import atomic_torch_save, load_checkpoint
 from dort_plugin.engine.runner import Runner
-from test_resume import toy_cfg
 
 
 class DiskFull(OSError):

@@ -4,9 +4,9 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
+from test_local_volume import DBINS, STRIDE, C, D, box_at, empty_frustum, forward_camera, h, make_batch, plant, w
 
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor, sample_lifted_frustum
-from test_local_volume import C, D, DBINS, STRIDE, box_at, empty_frustum, forward_camera, h, make_batch, plant, w
 
 
 def two_frame_scene():
@@ -67,7 +67,8 @@ def test_default_grid_is_the_papers_axis_aligned_grid():
     step = 10.0 / 12
     assert torch.allclose(pts[0, 0, 0], torch.tensor([10.0 - 5 + step / 2, 5.0 - 5 + step / 2, 1.0 - 2 + 0.375]))
     assert torch.allclose(pts[7, 11, 11], torch.tensor([10.0 + 5 - step / 2, 5.0 + 5 - step / 2, 1.0 + 4 - 0.375]))
-    assert torch.allclose(pts[3, 4, 5], torch.tensor([10.0 - 5 + 5.5 * step, 5.0 - 5 + 4.5 * step, 1.0 - 2 + 3.5 * 0.75]))
+    assert torch.allclose(pts[3, 4, 5],
+                          torch.tensor([10.0 - 5 + 5.5 * step, 5.0 - 5 + 4.5 * step, 1.0 - 2 + 3.5 * 0.75]))
     # The grid is derived from the config, not learned: checkpoints do not carry it.
     assert dict(ex.state_dict()) == {}
 

@@ -3,15 +3,15 @@ import math
 
 import pytest
 import torch
+from test_local_volume import DBINS, STRIDE, box_at
+from test_mutation_guards_local_volume import two_frame_scene
+from test_refine_head import tiny_head
 
 from dort_plugin.models.coders import BoxResidualCoder
 from dort_plugin.models.refine_heads import RecurrentRefineHead, fusion_weights
 from dort_plugin.models.refine_heads.refine_net import DecoupledRefineNet, RefineNet, ResidualBlock
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor
 from dort_plugin.registry import MODELS
-from test_local_volume import DBINS, STRIDE, box_at
-from test_mutation_guards_local_volume import two_frame_scene
-from test_refine_head import tiny_head
 
 
 def laplacian_loss(pred, log_sigma, target, mask=None, weights=None, beta=0.0):

@@ -15,9 +15,7 @@ import json
 import re
 from pathlib import Path
 
-import torch
-
-from dort_plugin.engine.checkpoint import atomic_torch_save, load_checkpoint
+from dort_plugin.utils.checkpoint_io import atomic_torch_save, load_checkpoint
 from dort_plugin.utils.io import atomic_write_json
 
 
