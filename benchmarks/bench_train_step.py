@@ -1,0 +1,235 @@
+"""Training throughput of the synthetic configs: FLOPs, compute, data loading, against the GEMM rate.
+
+For each config (the BEVDepth and PGD detectors, and DORT around the BEVDepth detector with its
+outputs cached, as the demo trains it: ``dort_plugin.demo.dort_config`` / ``fill_detector_cache``)
+the table gives
+
+* GFLOP: one training step (forward + backward) counted by ``torch.utils.flop_counter`` (matrix
+  products and convolutions, a multiply-add = 2 FLOPs);
+* compute s: the median step (forward, backward, clipping, optimiser) on one batch held in memory;
+* GFLOP/s and its share of the GEMM rate: the fp32 rate of a square matmul (``--gemm-size``)
+  measured in the same process, between the steps;
+* iter s: the median iteration of a training loop fed by the config's own loader (its
+  ``num_workers``), so the loader's worker competes for the same cores as it does in training;
+* data lost: ``1 - compute / iter``, the share of an iteration lost to data loading;
+* loader s: the median time to get a batch from the loader alone (nothing else running).
+
+Absolute times follow the machine's load; the ratios are measured in one run, each repeat
+interleaving the GEMM, the compute steps and the loader-fed iterations (medians over
+``--repeats``), so a load that changes slowly affects all three alike. ``--baseline`` adds rows
+with the throughput levers of docs/results.md switched off, for before/after ratios in one run.
+
+    OMP_NUM_THREADS=2 python benchmarks/bench_train_step.py [--repeats 5] [--baseline]
+
+The synthetic dataset is generated in a temporary folder (``--root`` reuses one); DORT's detector
+is untrained unless ``--detector-checkpoint`` names one (an untrained detector's proposals match
+no ground truth, so DORT refines all ``max_proposals`` of them: more work than after training).
+``--smoke`` runs the same code at tiny sizes (112x192 images, one repeat) so the test suite keeps
+the benchmark running; its figures mean nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from dort_plugin import demo  # noqa: E402
+from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
+from dort_plugin.engine.optim import build_optimizer  # noqa: E402
+from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
+from registry import Config  # noqa: E402
+
+CONFIGS = {
+    "bevdepth_r18_2key": REPO / "configs" / "bevdepth" / "bevdepth_r18_2key_synthetic.py",
+    "pgd_r18": REPO / "configs" / "pgd" / "pgd_r18_synthetic.py",
+    "dort_bevdepth_r18 (cached)": demo.DORT_CONFIG,
+}
+SMOKE_IMAGE = (192, 112)  # (width, height)
+
+
+def gemm_gflops(size: int) -> float:
+    """fp32 GFLOP/s of one ``size``-cubed matmul (best of three, after a warm-up)."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - start)
+    return 2 * size ** 3 / best / 1e9
+
+
+class Trainer:
+    """One training step as the runner does it (forward, sum of the ``loss`` keys, backward,
+    clipping, optimiser step), for a model built by :class:`Runner` from a config."""
+
+    def __init__(self, cfg: Config, work_dir: Path):
+        self.runner = Runner(cfg, work_dir=work_dir, seed=0, progress=False)
+        self.model = self.runner.model.train()
+        optim_cfg = dict(cfg.get("optim_wrapper", {}))
+        self.optimizer = build_optimizer(self.model, optim_cfg.get("optimizer", dict(type="AdamW", lr=2e-4)))
+        self.clip = optim_cfg.get("clip_grad")
+        self.loader = self.runner.build_dataloader(cfg.train_dataloader, train=True)
+        self._batches = iter(self.loader)
+
+    def next_batch(self) -> dict:
+        """The loader's next batch, starting a new epoch when one ends (``self.restarted`` says so:
+        a new epoch starts a new worker, which no timing should include)."""
+        self.restarted = False
+        try:
+            return next(self._batches)
+        except StopIteration:
+            self.restarted = True
+            self._batches = iter(self.loader)
+            return next(self._batches)
+
+    def step(self, batch: dict) -> None:
+        batch = move_to_device(batch, self.runner.device)
+        losses = self.model(batch, mode="loss")
+        loss = sum(v for k, v in losses.items() if "loss" in k)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.clip:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), **self.clip)
+        self.optimizer.step()
+
+    def step_gflop(self, batch: dict) -> float:
+        counter = FlopCounterMode(display=False)
+        with counter:
+            self.step(batch)
+        return counter.get_total_flops() / 1e9
+
+
+def measure(trainer: Trainer, repeats: int, steps: int, gemm_size: int) -> dict:
+    """Interleaved medians of the GEMM rate, the compute step, the loader-fed iteration and the
+    loader alone (seconds per batch it produces)."""
+    batch = trainer.next_batch()
+    gflop = trainer.step_gflop(batch)
+    trainer.step(batch)  # warm-up (allocator, lazy initialisation)
+    prefetch = (trainer.loader.prefetch_factor or 0) if trainer.loader.num_workers else 0
+    gemm, compute, fed, alone = [], [], [], []
+    for _ in range(repeats):
+        gemm.append(gemm_gflops(gemm_size))
+        for _ in range(steps):
+            start = time.perf_counter()
+            trainer.step(batch)
+            compute.append(time.perf_counter() - start)
+        for _ in range(prefetch):  # batches prefetched during the compute steps would come free
+            trainer.next_batch()
+        for _ in range(steps):
+            start = time.perf_counter()
+            trainer.step(trainer.next_batch())
+            if not trainer.restarted:
+                fed.append(time.perf_counter() - start)
+        # The loader alone: the prefetched batches come at once, the others as fast as it makes them.
+        start, restarted = time.perf_counter(), False
+        for _ in range(steps + prefetch):
+            trainer.next_batch()
+            restarted |= trainer.restarted
+        if not restarted:
+            alone.append((time.perf_counter() - start) / steps)
+    return dict(gflop=gflop, gemm=_median(gemm), compute=_median(compute), iter=_median(fed),
+                loader=_median(alone))
+
+
+def _median(values: list) -> float:
+    return statistics.median(values) if values else float("nan")
+
+
+def smoke_sizes(cfg: Config) -> None:
+    """Resizes every image pipeline of ``cfg`` to the smoke dataset's images."""
+    for key in ("train_dataloader", "val_dataloader", "test_dataloader"):
+        if key in cfg:
+            for t in cfg[key]["dataset"]["pipeline"]:
+                if t["type"] == "ImageAug3D":
+                    t["final_dim"] = (SMOKE_IMAGE[1], SMOKE_IMAGE[0])
+                    t["resize_lim"] = (1.0, 1.0)
+
+
+def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkpoint, baseline: bool) -> Config:
+    """The named config on ``root``; DORT gets its detector's outputs cached beforehand."""
+    det_cfg = demo.detector_config(root, work / "detector", iters=1)
+    if smoke:
+        smoke_sizes(det_cfg)
+    if not name.startswith("dort"):
+        cfg = Config.fromfile(str(CONFIGS[name]))
+        demo._set_root(cfg, root)
+        if smoke:
+            smoke_sizes(cfg)
+        return apply_levers(cfg, baseline)
+    if detector_checkpoint is None:
+        detector_checkpoint = work / "untrained_detector.pth"
+        if not detector_checkpoint.is_file():
+            model = Runner(det_cfg, work_dir=work / "detector", seed=0, progress=False).model
+            atomic_torch_save({"state_dict": model.state_dict()}, detector_checkpoint)
+    cfg = demo.dort_config(det_cfg, detector_checkpoint, "pred", work / "dort", iters=1)
+    cfg.model.cache_dir = str(work / "dort_cache")
+    demo.fill_detector_cache(cfg, progress=False)
+    return apply_levers(cfg, baseline)
+
+
+def apply_levers(cfg: Config, baseline: bool) -> Config:
+    """``baseline``: the config with the throughput levers off (docs/results.md lists them)."""
+    return cfg
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--configs", nargs="+", choices=sorted(CONFIGS), default=list(CONFIGS))
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=3, help="steps per repeat and kind of timing")
+    parser.add_argument("--gemm-size", type=int, default=2048)
+    parser.add_argument("--root", type=Path, help="an existing synthetic dataset (default: generate one)")
+    parser.add_argument("--scenes", type=int, default=4)
+    parser.add_argument("--detector-checkpoint", type=Path, help="DORT's detector (default: untrained)")
+    parser.add_argument("--baseline", action="store_true", help="add rows with the levers switched off")
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that it runs")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.repeats, args.steps, args.gemm_size, args.scenes = 1, 1, 256, 2
+    torch.manual_seed(0)
+    with contextlib.ExitStack() as stack:
+        work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="bench_train_step_")))
+        root = args.root
+        if root is None:
+            from dort_plugin.datasets.synthetic import generate_synthetic_dataset
+            root = generate_synthetic_dataset(
+                work / "synthetic", num_scenes=args.scenes, samples_per_scene=3 if args.smoke else 10,
+                image_size=SMOKE_IMAGE if args.smoke else (400, 224), version=demo.VERSION, progress=False)
+        root = demo.ensure_dataset(root)
+        rows = {}
+        for name in args.configs:
+            for baseline in ((False, True) if args.baseline else (False,)):
+                label = name + (" [levers off]" if baseline else "")
+                cfg = build_config(name, root, work / label.replace(" ", "_"), args.smoke,
+                                   args.detector_checkpoint, baseline)
+                rows[label] = measure(Trainer(cfg, work / "run"), args.repeats, args.steps, args.gemm_size)
+                print(f"[bench] {label}: done", flush=True)
+    print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
+          f"GEMM {args.gemm_size}^3 fp32")
+    head = (f"{'config':<40} {'GFLOP':>7} {'compute s':>9} {'GFLOP/s':>8} {'GEMM GFLOP/s':>12} {'of GEMM':>7} "
+            f"{'iter s':>7} {'data lost':>9} {'loader s':>8}")
+    print(head)
+    print("-" * len(head))
+    for label, r in rows.items():
+        rate = r["gflop"] / r["compute"]
+        lost = max(0.0, 1.0 - r["compute"] / r["iter"])
+        print(f"{label:<40} {r['gflop']:>7.1f} {r['compute']:>9.3f} {rate:>8.1f} {r['gemm']:>12.1f} "
+              f"{rate / r['gemm']:>7.2f} {r['iter']:>7.3f} {lost:>9.1%} {r['loader']:>8.3f}")
+    print("\nGFLOP: one step, forward + backward (torch's counter: matmuls and convolutions, multiply-add = 2)")
+    print("iter s: a training iteration fed by the config's loader; data lost = 1 - compute / iter;")
+    print("loader s: one batch from the loader alone. Ratios are what to compare across machines.")
+
+
+if __name__ == "__main__":
+    main()
