@@ -172,14 +172,19 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
         if not detector_checkpoint.is_file():
             model = Runner(det_cfg, work_dir=work / "detector", seed=0, progress=False).model
             atomic_torch_save({"state_dict": model.state_dict()}, detector_checkpoint)
-    cfg = demo.dort_config(det_cfg, detector_checkpoint, "pred", work / "dort", iters=1)
-    cfg.model.cache_dir = str(work / "dort_cache")
-    demo.fill_detector_cache(cfg, progress=False)
-    return apply_levers(cfg, baseline)
+    demo.fill_detector_cache(demo.dort_config(det_cfg, detector_checkpoint, "pred", work / "dort", iters=1),
+                             progress=False)
+    # Built again once the cache is full, as the demo does: then it loads no images.
+    return apply_levers(demo.dort_config(det_cfg, detector_checkpoint, "pred", work / "dort", iters=1), baseline)
 
 
 def apply_levers(cfg: Config, baseline: bool) -> Config:
-    """``baseline``: the config with the throughput levers off (docs/results.md lists them)."""
+    """``baseline``: the config with the throughput levers off (docs/results.md lists them):
+    images loaded although DORT's detector cache makes them unnecessary."""
+    if baseline:
+        for t in cfg.train_dataloader.dataset.pipeline:
+            if t["type"] == "LoadMultiViewImages":
+                t["with_images"] = True
     return cfg
 
 

@@ -104,7 +104,8 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
     The detector's frustum and proposals are cached per training sample (DORT's
     ``cache_detector_outputs``), on disk next to the detector's checkpoint, so the refinement
     trains many more iterations in the budget and the second variant does not run the detector
-    at all; the training pipeline is therefore the deterministic test pipeline plus annotations.
+    at all; the training pipeline is therefore the deterministic test pipeline plus annotations,
+    and once the cache holds every training sample it loads no images (the geometry alone).
     """
     cfg = Config.fromfile(str(DORT_CONFIG))
     _set_root(cfg, det_cfg.train_dataloader.dataset.root)
@@ -114,6 +115,8 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
     train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
     train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
     train_pipeline.append(dict(type="PackDetInputs"))
+    if _cache_is_complete(cfg, det_checkpoint):
+        train_pipeline[0] = dict(train_pipeline[0], with_images=False)
     cfg.train_dataloader.dataset.pipeline = train_pipeline
     cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
     cfg.optim_wrapper = dict(optimizer=dict(type="AdamW", lr=1e-3, weight_decay=1e-2),
@@ -123,6 +126,18 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
     cfg.merge_from_dict(schedule_options(iters, minutes))
     _eta_hook(cfg, f"DORT {motion}")
     return cfg
+
+
+def _cache_is_complete(cfg: Config, det_checkpoint) -> bool:
+    """Whether DORT's detector cache (``model.cache_dir``) covers its whole training set."""
+    import dort_plugin.datasets  # noqa: F401  (registers the dataset)
+    from dort_plugin.models.detectors.detector_cache import cache_covers
+    from dort_plugin.registry import DATASETS
+
+    if not Path(cfg.model.cache_dir).is_dir():
+        return False
+    dataset = DATASETS.build(dict(cfg.train_dataloader.dataset.to_dict(), pipeline=[]))
+    return cache_covers(cfg.model.cache_dir, det_checkpoint, [info["token"] for info in dataset.infos])
 
 
 def fill_detector_cache(cfg: Config, progress: bool = True) -> float:

@@ -68,7 +68,7 @@ class ImageAug3D:
     Testing: ``resize = max(fH / H, fW / W)``, mean bottom crop, centred horizontally, no flip or
     rotation. Draws use numpy's global generator (seeded per sample by the engine).
 
-    Updates ``img`` (T, N, fH, fW, 3), ``img_shape`` and ``ida`` (T, N, 3, 3).
+    Updates ``img`` (T, N, fH, fW, 3) (when loaded), ``img_shape`` and ``ida`` (T, N, 3, 3).
 
     Args:
         final_dim: output ``(H, W)``.
@@ -109,16 +109,19 @@ class ImageAug3D:
     def __call__(self, results: dict) -> dict:
         if "depth_gt" in results:
             raise ValueError("ImageAug3D must run before PointsToDepthTargets (depth maps are per augmented pixel)")
-        imgs = results["img"]
-        num_t, num_n, height, width = imgs.shape[:4]
-        out = np.zeros((num_t, num_n, *self.final_dim, imgs.shape[-1]), dtype=imgs.dtype)
+        imgs = results.get("img")  # None: geometry only (LoadMultiViewImages(with_images=False))
         ida = results["ida"].copy()
+        num_t, num_n = ida.shape[:2]
+        height, width = results["img_shape"] if imgs is None else imgs.shape[2:4]
+        out = None if imgs is None else np.zeros((num_t, num_n, *self.final_dim, imgs.shape[-1]), dtype=imgs.dtype)
         for n in range(num_n):
             a = self.sample_augmentation(height, width)
             for t in range(num_t):
-                out[t, n] = warp_image(imgs[t, n], a, self.final_dim).reshape(out.shape[2:])
+                if out is not None:
+                    out[t, n] = warp_image(imgs[t, n], a, self.final_dim).reshape(out.shape[2:])
                 ida[t, n] = a @ ida[t, n]
-        results["img"] = out
+        if out is not None:
+            results["img"] = out
         results["img_shape"] = self.final_dim
         results["ida"] = ida
         return results

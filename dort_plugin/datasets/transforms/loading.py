@@ -51,14 +51,20 @@ class LoadMultiViewImages:
         ``ida`` (T, N, 3, 3) identity; ``ref2cur`` (T, 4, 4): frame t's reference frame to frame
         0's; ``time_offsets`` (T,) seconds ``t_0 - t_t``; ``bda`` (4, 4) identity.
 
+    With ``with_images=False`` only the geometry is loaded (no ``img``; ``img_shape`` from the
+    infos' ``width``/``height``): for a model that needs no pixels, e.g. DORT training on its
+    detector's cached outputs.
+
     Args:
         data_root: dataset root the info paths are relative to (default: ``results['data_root']``).
         cameras: camera names, in network order.
+        with_images: read the images (default) or the geometry alone.
     """
 
-    def __init__(self, data_root: str | None = None, cameras=CAMERAS):
+    def __init__(self, data_root: str | None = None, cameras=CAMERAS, with_images: bool = True):
         self.data_root = data_root
         self.cameras = tuple(cameras)
+        self.with_images = bool(with_images)
 
     def _read(self, results: dict, info: dict, cam: str) -> np.ndarray:
         path = resolve_path(results, info_field(info, "cams", cam, "path"), self.data_root)
@@ -68,14 +74,25 @@ class LoadMultiViewImages:
                                     "or unreadable")
         return img
 
-    def __call__(self, results: dict) -> dict:
-        frames = results["frames"]
-        imgs = [[self._read(results, info, cam) for cam in self.cameras] for info in frames]
-        shapes = {im.shape for row in imgs for im in row}
+    def _image_shape(self, frames: list) -> tuple:
+        """(H, W) the infos give the images (all cameras alike), without reading them."""
+        shapes = {(int(info_field(info, "cams", cam, "height")), int(info_field(info, "cams", cam, "width")))
+                  for info in frames for cam in self.cameras}
         if len(shapes) != 1:
             raise ValueError(f"sample {frames[0].get('token')!r}: camera images differ in size {sorted(shapes)}")
-        results["img"] = np.stack([np.stack(row) for row in imgs])
-        results["img_shape"] = results["img"].shape[2:4]
+        return shapes.pop()
+
+    def __call__(self, results: dict) -> dict:
+        frames = results["frames"]
+        if self.with_images:
+            imgs = [[self._read(results, info, cam) for cam in self.cameras] for info in frames]
+            shapes = {im.shape for row in imgs for im in row}
+            if len(shapes) != 1:
+                raise ValueError(f"sample {frames[0].get('token')!r}: camera images differ in size {sorted(shapes)}")
+            results["img"] = np.stack([np.stack(row) for row in imgs])
+            results["img_shape"] = results["img"].shape[2:4]
+        else:
+            results["img_shape"] = self._image_shape(frames)
         results["intrinsics"] = np.array(
             [[info_field(info, "cams", cam, "intrinsic") for cam in self.cameras] for info in frames], dtype=np.float64)
         results["cam2ref"] = np.array(
@@ -91,7 +108,8 @@ class LoadMultiViewImages:
         return results
 
     def __repr__(self):
-        return f"LoadMultiViewImages(data_root={self.data_root!r}, cameras={self.cameras})"
+        return (f"LoadMultiViewImages(data_root={self.data_root!r}, cameras={self.cameras}, "
+                f"with_images={self.with_images})")
 
 
 @TRANSFORMS.register_module()

@@ -29,10 +29,11 @@ class NormalizeMultiViewImages:
         self.to_rgb = bool(to_rgb)
 
     def __call__(self, results: dict) -> dict:
-        img = results["img"].astype(np.float32)
-        if self.to_rgb:
-            img = img[..., ::-1]
-        results["img"] = (img - self.mean) / self.std
+        if "img" in results:  # absent when only the geometry was loaded
+            img = results["img"].astype(np.float32)
+            if self.to_rgb:
+                img = img[..., ::-1]
+            results["img"] = (img - self.mean) / self.std
         results["img_norm"] = dict(mean=self.mean.tolist(), std=self.std.tolist(), to_rgb=self.to_rgb)
         return results
 

@@ -28,6 +28,15 @@ def checkpoint_fingerprint(checkpoint) -> dict:
     return {"checkpoint": str(path), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns}
 
 
+def cache_covers(cache_dir, checkpoint, tokens) -> bool:
+    """Whether ``cache_dir`` holds the outputs of ``checkpoint``'s detector for every sample token
+    (then DORT trains on them without loading a single image)."""
+    meta = Path(cache_dir) / "meta.json"
+    if not meta.is_file() or json.loads(meta.read_text()) != checkpoint_fingerprint(checkpoint):
+        return False
+    return all((Path(cache_dir) / f"{t}.pt").is_file() for t in tokens)
+
+
 class DetectorOutputCache:
     """Per-token dict of CPU tensors, optionally mirrored to ``cache_dir``.
 

@@ -148,6 +148,10 @@ class DORT(BaseDetector):
         """Frustum and proposals of a frozen detector, from the per-sample cache when present."""
         tokens = [m["sample_token"] for m in batch["metas"]]
         if not all(t in self._cache for t in tokens):
+            if "img" not in batch:
+                missing = [t for t in tokens if t not in self._cache]
+                raise ValueError(f"DORT: samples {missing} are not in the detector cache and the batch has no "
+                                 "images to compute them (fill the cache first, or load the images)")
             feats = self._compute_feat(batch)
             props = self._raw_proposals(batch, feats, training=False)
             fr = feats["dort_frustum"]
@@ -155,7 +159,7 @@ class DORT(BaseDetector):
                 self._cache.put(t, dict(depth=fr["frustum"]["depth"][b].cpu(), context=fr["frustum"]["context"][b].cpu(),
                                         proposals={k: v.cpu() for k, v in props[b].items()},
                                         depth_bins=tuple(fr["depth_bins"]), stride=fr["stride"]))
-        device = batch["img"].device
+        device = batch["intrinsics"].device  # the images may not be loaded at all
         entries = [self._cache.get(t) for t in tokens]
         frustum = {k: torch.stack([e[k] for e in entries]).to(device) for k in ("depth", "context")}
         return dict(dort_frustum=dict(frustum=frustum, depth_bins=entries[0]["depth_bins"],

@@ -1,0 +1,71 @@
+"""DORT trained on its detector's cached outputs loads no images, and learns exactly the same.
+
+The geometry-only pipeline (``LoadMultiViewImages(with_images=False)``) must give the refinement
+the very numbers of the image pipeline: same ``ida``, ``cam2ref``, ``ref2cur``, time offsets and
+ground truth, hence the same losses; the demo switches to it once the cache is complete.
+"""
+import pytest
+import torch
+
+import dort_plugin.datasets  # noqa: F401  (registers the dataset and transforms)
+import dort_plugin.models  # noqa: F401
+from dort_plugin.datasets.collate import collate
+from dort_plugin.models.detectors.detector_cache import cache_covers
+from dort_plugin.registry import DATASETS, MODELS
+from test_dort import dort_cfg  # pytest puts this folder on sys.path
+from tiny_bevdepth import tiny_cfg
+
+
+def pipeline(with_images: bool) -> list:
+    """The demo's DORT training pipeline (test augmentation plus annotations)."""
+    return [dict(type="LoadMultiViewImages", with_images=with_images), dict(type="LoadAnnotations3D"),
+            dict(type="ImageAug3D", final_dim=(96, 176), is_train=False),
+            dict(type="NormalizeMultiViewImages"), dict(type="PackDetInputs")]
+
+
+def dataset(root, with_images: bool):
+    return DATASETS.build(dict(type="NuScenesDataset", root=str(root), version="v1.0-trainval", split="train",
+                               num_frames=2, pipeline=pipeline(with_images)))
+
+
+def test_geometry_only_pipeline_gives_the_same_batch_without_images(synthetic_root):
+    full, geometry = dataset(synthetic_root, True), dataset(synthetic_root, False)
+    a, b = collate([full[0], full[3]]), collate([geometry[0], geometry[3]])
+    assert "img" in a and "img" not in b
+    assert set(a) - {"img"} == set(b)
+    for key in ("intrinsics", "ida", "cam2ref", "ref2cur", "bda", "time_offsets", "frame_valid"):
+        assert torch.equal(a[key], b[key]), key
+    # The test resize of a 112x192 image to 96x176 is 176/192 with a bottom crop: not identity.
+    assert a["ida"][0, 0, 0, 0, 0].item() == pytest.approx(176 / 192)
+    for x, y in zip(a["gt_boxes"] + a["gt_labels"], b["gt_boxes"] + b["gt_labels"]):
+        assert torch.equal(x, y)
+
+
+def test_cached_dort_losses_are_identical_with_and_without_images(synthetic_root, tmp_path):
+    torch.manual_seed(0)
+    torch.save({"state_dict": MODELS.build(tiny_cfg(2)).state_dict()}, tmp_path / "det.pth")
+    kw = dict(proposal_checkpoint=str(tmp_path / "det.pth"), cache_detector_outputs=True,
+              cache_dir=str(tmp_path / "cache"))
+    # Noisy ground truth joins the untrained detector's proposals, so that some are matched.
+    model = MODELS.build(dort_cfg(source="both", **kw)).train()
+    full, geometry = dataset(synthetic_root, True), dataset(synthetic_root, False)
+    samples = range(4)  # two batches of two
+    tokens = [full.infos[i]["token"] for i in samples]
+    assert not cache_covers(tmp_path / "cache", tmp_path / "det.pth", tokens)
+    with pytest.raises(ValueError, match="not in the detector cache"):
+        model.loss(collate([geometry[0]]))  # nothing cached yet and no images to compute it
+
+    with_images, without = [], []
+    for i in samples[::2]:  # fills the cache from the image batches
+        torch.manual_seed(i)
+        with_images.append(model.loss(collate([full[i], full[i + 1]])))
+    assert cache_covers(tmp_path / "cache", tmp_path / "det.pth", tokens)
+    model.proposal_detector.extract_feat = lambda b: pytest.fail("the detector ran despite the cache")
+    for i in samples[::2]:
+        torch.manual_seed(i)
+        without.append(model.loss(collate([geometry[i], geometry[i + 1]])))
+    assert sum(float(x["num_matched"]) for x in with_images) > 0  # some proposals were refined
+    for x, y in zip(with_images, without):
+        assert set(x) == set(y)
+        for key in x:
+            assert torch.equal(x[key], y[key]), key
