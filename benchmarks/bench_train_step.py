@@ -36,7 +36,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
+import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -44,6 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from dort_plugin import demo  # noqa: E402
+from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E402
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
@@ -179,13 +182,30 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
 
 
 def apply_levers(cfg: Config, baseline: bool) -> Config:
-    """``baseline``: the config with the throughput levers off (docs/results.md lists them):
-    images loaded although DORT's detector cache makes them unnecessary."""
+    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary."""
     if baseline:
         for t in cfg.train_dataloader.dataset.pipeline:
             if t["type"] == "LoadMultiViewImages":
                 t["with_images"] = True
     return cfg
+
+
+def _plain_normalise(self, img):
+    """``NormalizeMultiViewImages`` before the table lookup: the formula on the whole array."""
+    img = img.astype(np.float32)
+    return ((img[..., ::-1] if self.to_rgb else img) - self.mean) / self.std
+
+
+@contextlib.contextmanager
+def levers_off(baseline: bool):
+    """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
+    normalisation and loader workers with opencv's default thread count."""
+    if not baseline:
+        yield
+        return
+    with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
+            mock.patch("dort_plugin.engine.runner.limit_worker_threads", lambda worker_id: None):
+        yield
 
 
 def main(argv=None) -> None:
@@ -216,9 +236,10 @@ def main(argv=None) -> None:
         for name in args.configs:
             for baseline in ((False, True) if args.baseline else (False,)):
                 label = name + (" [levers off]" if baseline else "")
-                cfg = build_config(name, root, work / label.replace(" ", "_"), args.smoke,
-                                   args.detector_checkpoint, baseline)
-                rows[label] = measure(Trainer(cfg, work / "run"), args.repeats, args.steps, args.gemm_size)
+                with levers_off(baseline):
+                    cfg = build_config(name, root, work / label.replace(" ", "_"), args.smoke,
+                                       args.detector_checkpoint, baseline)
+                    rows[label] = measure(Trainer(cfg, work / "run"), args.repeats, args.steps, args.gemm_size)
                 print(f"[bench] {label}: done", flush=True)
     print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
           f"GEMM {args.gemm_size}^3 fp32")

@@ -27,15 +27,27 @@ class NormalizeMultiViewImages:
         if self.mean.shape != (3,) or self.std.shape != (3,) or (self.std <= 0).any():
             raise ValueError(f"NormalizeMultiViewImages: mean and std need 3 values (std > 0), got {mean}, {std}")
         self.to_rgb = bool(to_rgb)
+        # (x - mean) / std of every uint8 value, per output channel: the same float32 operations as
+        # on the image itself, so a table lookup gives bit-identical values, several times faster.
+        self._table = (np.arange(256, dtype=np.float32)[None] - self.mean[:, None]) / self.std[:, None]
 
     def __call__(self, results: dict) -> dict:
         if "img" in results:  # absent when only the geometry was loaded
-            img = results["img"].astype(np.float32)
-            if self.to_rgb:
-                img = img[..., ::-1]
-            results["img"] = (img - self.mean) / self.std
+            results["img"] = self._normalise(results["img"])
         results["img_norm"] = dict(mean=self.mean.tolist(), std=self.std.tolist(), to_rgb=self.to_rgb)
         return results
+
+    def _normalise(self, img: np.ndarray) -> np.ndarray:
+        """(..., H, W, 3) uint8 -> float32 of the same shape, stored channels-first so that
+        ``PackDetInputs``' transpose to (..., 3, H, W) needs no copy."""
+        if img.dtype != np.uint8:  # not a table's domain: compute it
+            img = img.astype(np.float32)
+            return ((img[..., ::-1] if self.to_rgb else img) - self.mean) / self.std
+        out = np.empty((*img.shape[:-3], 3, *img.shape[-3:-1]), dtype=np.float32)
+        for c in range(3):
+            src = 2 - c if self.to_rgb else c
+            np.take(self._table[c], img[..., src], out=out[..., c, :, :], mode="clip")  # clip: unbuffered
+        return np.moveaxis(out, -3, -1)
 
     def __repr__(self):
         return f"NormalizeMultiViewImages(mean={self.mean.tolist()}, std={self.std.tolist()}, to_rgb={self.to_rgb})"
