@@ -1,7 +1,12 @@
 """Shared fixtures of the test suite."""
 import pytest
+import torch
 
 from dort_plugin.datasets.synthetic import generate_synthetic_dataset
+from dort_plugin.engine.runner import move_to_device
+
+# Model tests run on every device present: the CPU always, CUDA too when there is a GPU.
+DEVICES = ("cpu", "cuda") if torch.cuda.is_available() else ("cpu",)
 
 # The tiny synthetic dataset every data test reads: 3 train scenes + 1 val scene, 6 keyframes each.
 SYNTHETIC_VERSION = "v1.0-trainval"
@@ -20,3 +25,15 @@ def synthetic_root(tmp_path_factory):
                                       samples_per_scene=SYNTHETIC_SAMPLES_PER_SCENE, seed=SYNTHETIC_SEED,
                                       image_size=SYNTHETIC_IMAGE_SIZE, version=SYNTHETIC_VERSION,
                                       progress=False)
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> torch.device:
+    """The device a model test runs on (parametrised: ``cpu``, and ``cuda`` when available)."""
+    return torch.device(request.param)
+
+
+@pytest.fixture
+def to_device(device):
+    """Moves a batch (tensors in dicts, lists, tuples) to the test's ``device``."""
+    return lambda data: move_to_device(data, device)

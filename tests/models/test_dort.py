@@ -21,10 +21,10 @@ def dort_cfg(freeze=True, motion="pred", source="detector", **kw):
     return cfg
 
 
-def test_predict_refines_the_top_proposals_and_keeps_the_rest():
+def test_predict_refines_the_top_proposals_and_keeps_the_rest(device, to_device):
     torch.manual_seed(0)
-    model = MODELS.build(dort_cfg()).eval()
-    batch = tiny_batch(2)
+    model = MODELS.build(dort_cfg()).to(device).eval()
+    batch = to_device(tiny_batch(2))
     with torch.no_grad():
         feats = model.extract_feat(batch)
         props = model.proposal_detector.predict(batch, feats)
@@ -53,10 +53,10 @@ def test_frozen_detector_gets_no_gradient_and_joint_training_reaches_the_depth_n
     assert depth_conv.grad.abs().sum() > 0
 
 
-def test_training_refines_only_the_matched_proposals():
+def test_training_refines_only_the_matched_proposals(device, to_device):
     torch.manual_seed(0)
-    model = MODELS.build(dort_cfg(source="both")).train()  # noisy GT matches, the untrained detector not all
-    batch = tiny_batch(2)
+    model = MODELS.build(dort_cfg(source="both")).to(device).train()  # noisy GT matches, the untrained detector not all
+    batch = to_device(tiny_batch(2))
     feats = model.extract_feat(batch)
     props = model._proposals(batch, feats, training=True)
     boxes, labels, batch_idx, _ = model._select(props)
@@ -70,10 +70,10 @@ def test_training_refines_only_the_matched_proposals():
     assert torch.equal(seen[0], boxes[matched])
 
 
-def test_refinement_learns_on_a_fixed_batch():
+def test_refinement_learns_on_a_fixed_batch(device, to_device):
     torch.manual_seed(0)
-    model = MODELS.build(dort_cfg(source="noisy_gt")).train()
-    batch = tiny_batch(2)
+    model = MODELS.build(dort_cfg(source="noisy_gt")).to(device).train()
+    batch = to_device(tiny_batch(2))
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=3e-3)
     history = []
     for _ in range(25):

@@ -44,10 +44,10 @@ def test_extract_feat_contract():
     assert "frustum" not in feats  # no LSS frustum: DORT builds its own depth net
 
 
-def test_predict_format_and_reuse_of_feats():
+def test_predict_format_and_reuse_of_feats(device, to_device):
     torch.manual_seed(0)
-    model = MODELS.build(TINY_PGD).eval()
-    batch = tiny_batch()
+    model = MODELS.build(TINY_PGD).to(device).eval()
+    batch = to_device(tiny_batch())
     with torch.no_grad():
         feats = model.extract_feat(batch)
         (a,) = model.predict(batch, feats)
@@ -74,10 +74,10 @@ def test_wrong_stride_is_reported():
         MODELS.build(cfg).extract_feat(tiny_batch())
 
 
-def test_a_few_steps_on_a_fixed_batch_reduce_the_loss():
+def test_a_few_steps_on_a_fixed_batch_reduce_the_loss(device, to_device):
     torch.manual_seed(0)
-    model = MODELS.build(TINY_PGD).train()
-    batch = tiny_batch()
+    model = MODELS.build(TINY_PGD).to(device).train()
+    batch = to_device(tiny_batch())
     optim = torch.optim.AdamW(model.parameters(), lr=2e-3)
 
     def total(losses):
