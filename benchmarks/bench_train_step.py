@@ -198,13 +198,12 @@ def _plain_normalise(self, img):
 
 @contextlib.contextmanager
 def levers_off(baseline: bool):
-    """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
-    normalisation and loader workers with opencv's default thread count."""
+    """With ``baseline``, the code path the lever replaced (docs/results.md): the plain
+    normalisation."""
     if not baseline:
         yield
         return
-    with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
-            mock.patch("dort_plugin.engine.runner.limit_worker_threads", lambda worker_id: None):
+    with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise):
         yield
 
 

@@ -39,7 +39,7 @@ from . import ema  # noqa: F401  (registers EMAHook)
 from .checkpoint import atomic_torch_save, get_rng_states, load_checkpoint, set_rng_states
 from .optim import LRSchedule, build_optimizer
 from .samplers import SkipSampler, build_sampler
-from .seeding import SeededDataset, limit_worker_threads, set_random_seed
+from .seeding import SeededDataset, set_random_seed
 
 
 def move_to_device(data, device):
@@ -107,8 +107,7 @@ class Runner:
         generator = torch.Generator().manual_seed(self.seed)
         return DataLoader(dataset, batch_size=dl_cfg.get("batch_size", 1), sampler=SkipSampler(sampler),
                           num_workers=dl_cfg.get("num_workers", 0), collate_fn=collate_fn,
-                          generator=generator, pin_memory=self.device.type == "cuda",
-                          worker_init_fn=limit_worker_threads)
+                          generator=generator, pin_memory=self.device.type == "cuda")
 
     def _wrapped_model(self):
         if not self.distributed:

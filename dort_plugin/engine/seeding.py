@@ -5,7 +5,6 @@ on across samples, a run resumed at iteration k would see different augmentation
 uninterrupted run (worker processes restart, prefetching consumed draws). ``SeededDataset`` seeds
 the generators from ``(seed, epoch, index)`` around every ``__getitem__`` instead, so the sample
 is a pure function of those three numbers, in the main process or in any worker.
-:func:`limit_worker_threads` keeps the workers to one thread each.
 """
 from __future__ import annotations
 
@@ -23,14 +22,6 @@ def set_random_seed(seed: int, deterministic: bool = False) -> None:
     torch.manual_seed(seed)
     if deterministic:
         torch.use_deterministic_algorithms(True, warn_only=True)
-
-
-def limit_worker_threads(worker_id: int) -> None:
-    """``worker_init_fn`` of the data loaders: one thread for opencv in each loader worker (torch
-    already uses one there), so a worker does not oversubscribe the cores the training process
-    computes on (opencv would start a thread per core for every resize and warp)."""
-    import cv2
-    cv2.setNumThreads(1)
 
 
 def sample_seed(seed: int, epoch: int, index: int) -> int:
