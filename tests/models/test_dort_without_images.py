@@ -69,3 +69,33 @@ def test_cached_dort_losses_are_identical_with_and_without_images(synthetic_root
         assert set(x) == set(y)
         for key in x:
             assert torch.equal(x[key], y[key]), key
+
+
+def test_demo_dort_config_drops_the_images_once_the_cache_covers_the_training_set(synthetic_root, tmp_path):
+    import json
+
+    from dort_plugin import demo
+    from dort_plugin.models.detectors.detector_cache import checkpoint_fingerprint
+
+    checkpoint = tmp_path / "detector" / "latest.pth"
+    checkpoint.parent.mkdir()
+    checkpoint.write_bytes(b"weights")  # only its fingerprint matters here
+    det_cfg = demo.detector_config(synthetic_root, tmp_path / "detector", iters=1)
+
+    def loads_images() -> bool:
+        cfg = demo.dort_config(det_cfg, checkpoint, "pred", tmp_path / "dort", iters=1)
+        (first,) = [t for t in cfg.train_dataloader.dataset.pipeline if t["type"] == "LoadMultiViewImages"]
+        return first.get("with_images", True)
+
+    assert loads_images()  # no cache yet: the detector needs the images to fill it
+    cache = demo.detector_cache_dir(checkpoint)
+    cache.mkdir()
+    (cache / "meta.json").write_text(json.dumps(checkpoint_fingerprint(checkpoint)))
+    tokens = [info["token"] for info in dataset(synthetic_root, False).infos]
+    for t in tokens[:-1]:
+        (cache / f"{t}.pt").write_bytes(b"")
+    assert loads_images()  # one training sample is still missing
+    (cache / f"{tokens[-1]}.pt").write_bytes(b"")
+    assert not loads_images()
+    (cache / "meta.json").write_text(json.dumps(dict(checkpoint_fingerprint(checkpoint), size=0)))
+    assert loads_images()  # filled by another detector: DORT will refuse it, so load the images
