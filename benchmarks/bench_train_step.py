@@ -50,6 +50,7 @@ from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E4
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
+from dort_plugin.models.view_transformers.voxel_pooling import grid_size  # noqa: E402
 from registry import Config  # noqa: E402
 
 CONFIGS = {
@@ -196,14 +197,28 @@ def _plain_normalise(self, img):
     return ((img[..., ::-1] if self.to_rgb else img) - self.mean) / self.std
 
 
+def _masked_voxel_pool(points, feats, xbound, ybound, zbound):
+    """``voxel_pool`` before the dump cell: masked copies of the kept points and features."""
+    b, p, c = feats.shape
+    nx, ny = grid_size(xbound), grid_size(ybound)
+    ix = torch.floor((points[..., 0] - xbound[0]) / xbound[2]).long()
+    iy = torch.floor((points[..., 1] - ybound[0]) / ybound[2]).long()
+    z = points[..., 2]
+    keep = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny) & (z >= zbound[0]) & (z < zbound[1])
+    flat = (torch.arange(b, device=points.device)[:, None].expand(b, p) * ny + iy) * nx + ix
+    out = feats.new_zeros(b * ny * nx, c).index_add_(0, flat[keep], feats[keep])
+    return out.view(b, ny, nx, c).permute(0, 3, 1, 2).contiguous()
+
+
 @contextlib.contextmanager
 def levers_off(baseline: bool):
-    """With ``baseline``, the code path the lever replaced (docs/results.md): the plain
-    normalisation."""
+    """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
+    normalisation and the masked voxel pooling."""
     if not baseline:
         yield
         return
-    with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise):
+    with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
+            mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool):
         yield
 
 

@@ -32,7 +32,9 @@ def voxel_pool(points: torch.Tensor, feats: torch.Tensor, xbound, ybound, zbound
     z = points[..., 2]
     keep = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny) & (z >= zbound[0]) & (z < zbound[1])
     batch = torch.arange(b, device=points.device)[:, None].expand(b, p)
-    flat = (batch * ny + iy) * nx + ix
-    out = feats.new_zeros(b * ny * nx, c)
-    out.index_add_(0, flat[keep], feats[keep])
-    return out.view(b, ny, nx, c).permute(0, 3, 1, 2).contiguous()
+    # Dropped points go to one extra cell that is cut off afterwards: no masked copy of the
+    # features (and of their gradient), the kept points summed in the same order as before.
+    flat = ((batch * ny + iy) * nx + ix).where(keep, b * ny * nx)
+    out = feats.new_zeros(b * ny * nx + 1, c)
+    out.index_add_(0, flat.reshape(-1), feats.reshape(-1, c))
+    return out[:-1].view(b, ny, nx, c).permute(0, 3, 1, 2).contiguous()
