@@ -222,6 +222,24 @@ def levers_off(baseline: bool):
         yield
 
 
+def print_table(rows: dict, args) -> None:
+    """The table of :func:`measure` rows (printed after each row, so a long run shows its progress)."""
+    print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
+          f"GEMM {args.gemm_size}^3 fp32")
+    head = (f"{'config':<40} {'GFLOP':>7} {'compute s':>9} {'GFLOP/s':>8} {'GEMM GFLOP/s':>12} {'of GEMM':>7} "
+            f"{'iter s':>7} {'data lost':>9} {'loader s':>8}")
+    print(head)
+    print("-" * len(head))
+    for label, r in rows.items():
+        rate = r["gflop"] / r["compute"]
+        lost = max(0.0, 1.0 - r["compute"] / r["iter"])
+        print(f"{label:<40} {r['gflop']:>7.1f} {r['compute']:>9.3f} {rate:>8.1f} {r['gemm']:>12.1f} "
+              f"{rate / r['gemm']:>7.2f} {r['iter']:>7.3f} {lost:>9.1%} {r['loader']:>8.3f}")
+    print("\nGFLOP: one step, forward + backward (torch's counter: matmuls and convolutions, multiply-add = 2)")
+    print("iter s: a training iteration fed by the config's loader; data lost = 1 - compute / iter;")
+    print("loader s: one batch from the loader alone. Ratios are what to compare across machines.")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--configs", nargs="+", choices=sorted(CONFIGS), default=list(CONFIGS))
@@ -254,21 +272,7 @@ def main(argv=None) -> None:
                     cfg = build_config(name, root, work / label.replace(" ", "_"), args.smoke,
                                        args.detector_checkpoint, baseline)
                     rows[label] = measure(Trainer(cfg, work / "run"), args.repeats, args.steps, args.gemm_size)
-                print(f"[bench] {label}: done", flush=True)
-    print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
-          f"GEMM {args.gemm_size}^3 fp32")
-    head = (f"{'config':<40} {'GFLOP':>7} {'compute s':>9} {'GFLOP/s':>8} {'GEMM GFLOP/s':>12} {'of GEMM':>7} "
-            f"{'iter s':>7} {'data lost':>9} {'loader s':>8}")
-    print(head)
-    print("-" * len(head))
-    for label, r in rows.items():
-        rate = r["gflop"] / r["compute"]
-        lost = max(0.0, 1.0 - r["compute"] / r["iter"])
-        print(f"{label:<40} {r['gflop']:>7.1f} {r['compute']:>9.3f} {rate:>8.1f} {r['gemm']:>12.1f} "
-              f"{rate / r['gemm']:>7.2f} {r['iter']:>7.3f} {lost:>9.1%} {r['loader']:>8.3f}")
-    print("\nGFLOP: one step, forward + backward (torch's counter: matmuls and convolutions, multiply-add = 2)")
-    print("iter s: a training iteration fed by the config's loader; data lost = 1 - compute / iter;")
-    print("loader s: one batch from the loader alone. Ratios are what to compare across machines.")
+                print_table(rows, args)
 
 
 if __name__ == "__main__":
