@@ -20,6 +20,7 @@ interleaving the GEMM, the compute steps and the loader-fed iterations (medians 
 with the throughput levers of docs/results.md switched off, for before/after ratios in one run.
 
     OMP_NUM_THREADS=2 python benchmarks/bench_train_step.py [--repeats 5] [--baseline]
+    python benchmarks/bench_train_step.py --levers [--repeats 9]  # each lever alone, interleaved
 
 The synthetic dataset is generated in a temporary folder (``--root`` reuses one); DORT's detector
 is untrained unless ``--detector-checkpoint`` names one (an untrained detector's proposals match
@@ -222,6 +223,41 @@ def levers_off(baseline: bool):
         yield
 
 
+def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
+    """Each data / pooling lever against the code it replaced, interleaved, at the demo detector's
+    sizes (one 2-frame, 6-camera 224x400 sample; its frustum of 2 x 6 x 40 x 14 x 25 points)."""
+    from dort_plugin.models.view_transformers.voxel_pooling import voxel_pool
+
+    rng = np.random.default_rng(0)
+    t, n, h, w, d = (1, 1, 16, 24, 4) if smoke else (2, 6, 224, 400, 40)
+    img = rng.integers(0, 256, (t, n, h, w, 3), dtype=np.uint8)
+    norm = NormalizeMultiViewImages()
+
+    def pack(x):
+        return torch.from_numpy(np.ascontiguousarray(x.transpose(0, 1, 4, 2, 3)))
+
+    points = torch.rand(2, n * d * (h // 16 or 1) * (w // 16 or 1), 3) * torch.tensor([100.0, 100.0, 10.0]) - \
+        torch.tensor([50.0, 50.0, 5.0])
+    feats = torch.randn(*points.shape[:2], 32, requires_grad=True)
+    bounds = ((-40.0, 40.0, 1.0), (-40.0, 40.0, 1.0), (-5.0, 3.0, 8.0))
+
+    def pool(fn):
+        fn(points, feats, *bounds).sum().backward()
+
+    cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)), lambda: pack(norm._normalise(img))),
+             "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool))}
+    print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
+    for name, (before, after) in cases.items():
+        times = {before: [], after: []}
+        for _ in range(repeats):
+            for fn in (before, after):
+                start = time.perf_counter()
+                fn()
+                times[fn].append(time.perf_counter() - start)
+        b, a = _median(times[before]), _median(times[after])
+        print(f"{name:<36} {1e3 * b:>9.1f} {1e3 * a:>8.1f} {b / a:>7.2f}x")
+
+
 def print_table(rows: dict, args) -> None:
     """The table of :func:`measure` rows (printed after each row, so a long run shows its progress)."""
     print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
@@ -250,10 +286,16 @@ def main(argv=None) -> None:
     parser.add_argument("--scenes", type=int, default=4)
     parser.add_argument("--detector-checkpoint", type=Path, help="DORT's detector (default: untrained)")
     parser.add_argument("--baseline", action="store_true", help="add rows with the levers switched off")
+    parser.add_argument("--levers", action="store_true",
+                        help="only the levers' micro-benchmarks (each against the code it replaced)")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that it runs")
     args = parser.parse_args(argv)
     if args.smoke:
         args.repeats, args.steps, args.gemm_size, args.scenes = 1, 1, 256, 2
+    if args.levers or args.smoke:
+        lever_micro_benchmarks(args.repeats, args.smoke)
+        if args.levers:
+            return
     torch.manual_seed(0)
     with contextlib.ExitStack() as stack:
         work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="bench_train_step_")))
