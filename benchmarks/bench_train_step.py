@@ -244,7 +244,8 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
     def pool(fn):
         fn(points, feats, *bounds).sum().backward()
 
-    cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)), lambda: pack(norm._normalise(img))),
+    cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
+                                              lambda: pack(norm._normalise(img))),
              "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool))}
     print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
     for name, (before, after) in cases.items():

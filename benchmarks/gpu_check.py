@@ -100,6 +100,54 @@ def fixed_proposals(model, num_objects: int) -> None:
     model.max_proposals = num_objects
 
 
+def detector_rows(rows: list, det_cfg: Config, work: Path, device: torch.device, args) -> dict:
+    """BEVDepth's training speed and peak memory, inference latency and voxel-pooling time;
+    returns the batch-1 test batch (on ``device``) that DORT is timed on."""
+    trainer = Trainer(det_cfg, work)
+    trainer.runner.device = device
+    trainer.model.to(device)
+    trainer.step(trainer.next_batch())  # warm-up
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    times = []
+    for _ in range(args.train_iters):
+        synchronize(device)
+        start = time.perf_counter()
+        trainer.step(trainer.next_batch())
+        synchronize(device)
+        if not trainer.restarted:  # a new epoch starts new loader workers: not a training cost
+            times.append(time.perf_counter() - start)
+    rate = 1.0 / statistics.median(times) if times else float("nan")
+    peak = torch.cuda.max_memory_allocated(device) / 2 ** 30 if device.type == "cuda" else float("nan")
+    rows.append((f"BEVDepth training, batch {det_cfg.train_dataloader.batch_size}", f"{rate:.2f} it/s",
+                 f"peak memory {peak:.1f} GiB"))
+
+    detector = trainer.model.eval()
+    loader = trainer.runner.build_dataloader(det_cfg.test_dataloader, train=False)
+    batch = move_to_device(next(iter(loader)), device)
+    with torch.no_grad():
+        latency = timed(lambda: detector.predict(batch), device, args.repeats)
+        rows.append(("BEVDepth inference, batch 1", f"{1e3 * latency:.1f} ms", ""))
+        fr = detector.extract_feat(batch)["frustum"]
+        vt = detector.view_transformer
+        pool = timed(lambda: vt.splat(fr["depth"][:, 0], fr["context"][:, 0], batch["intrinsics"][:, 0],
+                                      batch["ida"][:, 0], batch["cam2ref"][:, 0]), device, args.repeats)
+    d, h, w = fr["depth"].shape[3:]
+    rows.append(("voxel pooling (one frame, 6 cameras)", f"{1e3 * pool:.1f} ms", f"{d} bins x {h}x{w} cells"))
+    return batch
+
+
+def dort_rows(rows: list, dort_cfg: Config, batch: dict, objects, device: torch.device, repeats: int) -> None:
+    """DORT's inference latency (detector included) refining each number of ``objects``."""
+    from dort_plugin.registry import MODELS
+    dort = MODELS.build(dort_cfg.model.to_dict()).to(device).eval()
+    with torch.no_grad():
+        for n in objects:
+            fixed_proposals(dort, n)
+            latency = timed(lambda: dort.predict(batch), device, repeats)
+            rows.append((f"DORT inference, {n} objects", f"{1e3 * latency:.1f} ms", f"{dort.num_iters} iterations"))
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=10)
@@ -111,59 +159,21 @@ def main(argv=None) -> None:
         args.repeats, args.train_iters = 1, 2
     device = torch.device("cpu" if args.dry_run or not torch.cuda.is_available() else "cuda")
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "CPU"
-    print(f"device: {name}; torch {torch.__version__}; {'dry run, tiny sizes' if args.dry_run else 'r50, 256x704'}")
+    sizes = "dry run, tiny sizes" if args.dry_run else "r50, 256x704"
+    print(f"device: {name}; torch {torch.__version__}; {sizes}")
     torch.manual_seed(0)
     rows = []
     with tempfile.TemporaryDirectory(prefix="gpu_check_") as tmp:
         from dort_plugin.datasets.synthetic import generate_synthetic_dataset
         root = generate_synthetic_dataset(Path(tmp) / "synthetic", num_scenes=2 if args.dry_run else 5,
-                                          samples_per_scene=3 if args.dry_run else 8, image_size=setting["image"],
-                                          version=demo.VERSION, progress=False)
+                                          samples_per_scene=3 if args.dry_run else 8,
+                                          image_size=setting["image"], version=demo.VERSION, progress=False)
         root = demo.ensure_dataset(root)
 
-        # Training: iterations fed by the config's loader, and their peak memory.
         det_cfg = on_synthetic(Config.fromfile(str(setting["detector"])), root, args.dry_run, setting["batch_size"])
-        trainer = Trainer(det_cfg, Path(tmp) / "train")
-        trainer.runner.device = device
-        trainer.model.to(device)
-        trainer.step(trainer.next_batch())  # warm-up
-        if device.type == "cuda":
-            torch.cuda.reset_peak_memory_stats(device)
-        times = []
-        for _ in range(args.train_iters):
-            synchronize(device)
-            start = time.perf_counter()
-            trainer.step(trainer.next_batch())
-            synchronize(device)
-            if not trainer.restarted:  # a new epoch starts new loader workers: not a training cost
-                times.append(time.perf_counter() - start)
-        rate = 1.0 / statistics.median(times) if times else float("nan")
-        peak = torch.cuda.max_memory_allocated(device) / 2 ** 30 if device.type == "cuda" else float("nan")
-        rows.append((f"BEVDepth training, batch {det_cfg.train_dataloader.batch_size}", f"{rate:.2f} it/s",
-                     f"peak memory {peak:.1f} GiB"))
-
-        # Inference latency, batch 1.
-        detector = trainer.model.eval()
-        batch = move_to_device(next(iter(trainer.runner.build_dataloader(det_cfg.test_dataloader, train=False))),
-                               device)
-        with torch.no_grad():
-            rows.append(("BEVDepth inference, batch 1", f"{1e3 * timed(lambda: detector.predict(batch), device, args.repeats):.1f} ms", ""))
-            feats = detector.extract_feat(batch)
-            vt, fr = detector.view_transformer, feats["frustum"]
-            pool = timed(lambda: vt.splat(fr["depth"][:, 0], fr["context"][:, 0], batch["intrinsics"][:, 0],
-                                          batch["ida"][:, 0], batch["cam2ref"][:, 0]), device, args.repeats)
-            rows.append(("voxel pooling (one frame, 6 cameras)", f"{1e3 * pool:.1f} ms",
-                         f"{fr['depth'].shape[3]} bins x {fr['depth'].shape[-2]}x{fr['depth'].shape[-1]} cells"))
-        del trainer, detector, feats
-
+        batch = detector_rows(rows, det_cfg, Path(tmp) / "train", device, args)
         dort_cfg = on_synthetic(Config.fromfile(str(setting["dort"])), root, args.dry_run, setting["batch_size"])
-        from dort_plugin.registry import MODELS
-        dort = MODELS.build(dort_cfg.model.to_dict()).to(device).eval()
-        with torch.no_grad():
-            for n in setting["objects"]:
-                fixed_proposals(dort, n)
-                rows.append((f"DORT inference, {n} objects", f"{1e3 * timed(lambda: dort.predict(batch), device, args.repeats):.1f} ms",
-                             f"{dort.num_iters} iterations"))
+        dort_rows(rows, dort_cfg, batch, setting["objects"], device, args.repeats)
     width = max(len(r[0]) for r in rows)
     for label, value, note in rows:
         print(f"{label:<{width}}  {value:>12}  {note}")
