@@ -116,7 +116,8 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
     train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
     train_pipeline.append(dict(type="PackDetInputs"))
     if _cache_is_complete(cfg, det_checkpoint):
-        train_pipeline[0] = dict(train_pipeline[0], with_images=False)
+        train_pipeline = [dict(p, with_images=False) if p["type"] == "LoadMultiViewImages" else p
+                          for p in train_pipeline]
     cfg.train_dataloader.dataset.pipeline = train_pipeline
     cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
     cfg.optim_wrapper = dict(optimizer=dict(type="AdamW", lr=1e-3, weight_decay=1e-2),
