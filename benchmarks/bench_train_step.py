@@ -6,7 +6,7 @@ the table gives
 
 * GFLOP: one training step (forward + backward) counted by ``torch.utils.flop_counter`` (matrix
   products and convolutions, a multiply-add = 2 FLOPs);
-* compute s: the median step (forward, backward, clipping, optimiser) on one batch held in memory;
+* compute s: the median step (forward, backward, clipping, optimiser) on batches held in memory;
 * GFLOP/s and its share of the GEMM rate: the fp32 rate of a square matmul (``--gemm-size``)
   measured in the same process, between the steps;
 * iter s: the median iteration of a training loop fed by the config's own loader (its
@@ -117,7 +117,12 @@ class Trainer:
 
 def measure(trainer: Trainer, repeats: int, steps: int, gemm_size: int) -> dict:
     """Interleaved medians of the GEMM rate, the compute step, the loader-fed iteration and the
-    loader alone (seconds per batch it produces)."""
+    loader alone (seconds per batch it produces).
+
+    The compute steps run on batches fetched beforehand, new ones each repeat, so that compute and
+    loader-fed iterations sample the same batches (DORT's work depends on the batch: it refines
+    the proposals that match ground truth). The FLOPs are those of the first batch.
+    """
     batch = trainer.next_batch()
     gflop = trainer.step_gflop(batch)
     trainer.step(batch)  # warm-up (allocator, lazy initialisation)
@@ -125,9 +130,9 @@ def measure(trainer: Trainer, repeats: int, steps: int, gemm_size: int) -> dict:
     gemm, compute, fed, alone = [], [], [], []
     for _ in range(repeats):
         gemm.append(gemm_gflops(gemm_size))
-        for _ in range(steps):
+        for held in [trainer.next_batch() for _ in range(steps)]:
             start = time.perf_counter()
-            trainer.step(batch)
+            trainer.step(held)
             compute.append(time.perf_counter() - start)
         for _ in range(prefetch):  # batches prefetched during the compute steps would come free
             trainer.next_batch()
