@@ -230,3 +230,74 @@ def test_float64_matrices_are_converted_to_the_boxes_dtype():
                 gt_velocity=torch.tensor([[4.0, 0.0]], dtype=torch.float64))
     assert vol.dtype == torch.float32
     assert vol[0, 1, 1, 0, 2, 2].item() == pytest.approx(1.0, abs=1e-5)
+
+
+# ---------------------------------------------------------------- camera axes, exact cells, ida
+def _level_camera(x, y, yaw, pitch=0.0):
+    """cam2ref (4, 4) of a camera at (x, y, 1.5) looking along ``yaw``, tilted down by ``pitch``."""
+    c, s, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    forward = torch.tensor([c * cp, s * cp, -sp])
+    left = torch.tensor([-s, c, 0.0])
+    down = torch.linalg.cross(forward, left)     # completes the right-handed (x right, y down, z forward)
+    t = torch.eye(4)
+    t[:3, 0], t[:3, 1], t[:3, 2] = -left, down, forward
+    t[:3, 3] = torch.tensor([x, y, 1.5])
+    return t
+
+
+def test_best_camera_is_the_one_whose_axis_points_closest_to_the_box():
+    from dort_plugin.models.roi_extractors.local_volume import best_camera_yaw
+    # Three cameras at different places, one pitched: a brute-force angle comparison decides.
+    cams = torch.stack([_level_camera(0.0, 0.0, 0.0), _level_camera(10.0, 0.0, math.pi / 2, pitch=0.3),
+                        _level_camera(-2.0, 3.0, math.pi)])
+    centres = torch.tensor([[30.0, 2.0, 0.5], [11.0, 20.0, 0.5], [-20.0, 5.0, 0.5], [10.5, 3.0, 0.5]])
+    got = best_camera_yaw(centres, cams.expand(len(centres), -1, -1, -1))
+    for centre, yaw in zip(centres, got):
+        angles = []
+        for cam in cams:
+            axis, pos = cam[:2, 2], cam[:2, 3]
+            to_box = centre[:2] - pos
+            angles.append(math.acos(float(axis @ to_box / (axis.norm() * to_box.norm()))))
+        best = cams[min(range(3), key=angles.__getitem__)]
+        assert yaw.item() == pytest.approx(math.atan2(best[1, 2], best[0, 2]), abs=1e-6)
+    # The last box is 3 m from camera 1, 11 m from camera 0, 10 deg off camera 1's axis and 16 deg off
+    # camera 0's: only the angle counts (an unnormalised dot product would pick camera 0).
+    assert got[3].item() == pytest.approx(math.pi / 2, abs=1e-6)
+
+
+def test_exact_cells_on_a_range_the_cell_divides_and_on_one_narrower_than_a_cell():
+    from dort_plugin.models.roi_extractors.local_volume import _axis_centres
+    assert torch.allclose(_axis_centres(-2.0, 4.0, 0.75, "exact"), 1.0 + 0.75 * (torch.arange(8.0) - 3.5))
+    one = _axis_centres(0.0, 0.5, 0.8, "exact")
+    assert one.tolist() == pytest.approx([0.25]) and one.dtype == torch.float32
+
+
+def test_camera_axes_in_forward_equal_the_yaw_grid_turned_to_that_camera():
+    torch.manual_seed(0)
+    depth, context = torch.rand(1, 1, 1, D, h, w), torch.rand(1, 1, 1, C, h, w)
+    batch = make_batch(1)
+    box = box_at(19.5, 2.0, 1.5)
+    camera = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="camera")
+    yaw = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="yaw")
+    turned = box.clone()
+    turned[0, 6] = 0.0  # the forward camera looks along +x
+    box[0, 6] = 1.0     # the box's own heading must not matter with camera axes
+    frustum = dict(depth=depth, context=context)
+    a, _ = camera(box, torch.tensor([0]), frustum, batch, DBINS, STRIDE)
+    b, _ = yaw(turned, torch.tensor([0]), frustum, batch, DBINS, STRIDE)
+    c, _ = yaw(box, torch.tensor([0]), frustum, batch, DBINS, STRIDE)
+    assert torch.equal(a, b) and not torch.allclose(a, c)
+
+
+def test_the_image_augmentation_matrix_is_part_of_the_projection():
+    torch.manual_seed(0)
+    depth, context = torch.rand(1, 1, 1, D, h, w), torch.rand(1, 1, 1, C, h, w)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0)
+    ida = torch.tensor([[0.8, 0.0, 30.0], [0.0, 0.8, 20.0], [0.0, 0.0, 1.0]])
+    batch = make_batch(1)
+    augmented = dict(batch, ida=ida.expand(1, 1, 1, 3, 3).clone())
+    folded = dict(batch, intrinsics=(ida @ batch["intrinsics"][0, 0, 0]).expand(1, 1, 1, 3, 3).clone())
+    box, idx, frustum = box_at(19.5, 0.0, 1.5), torch.tensor([0]), dict(depth=depth, context=context)
+    with_ida, _ = ex(box, idx, frustum, augmented, DBINS, STRIDE)
+    assert torch.allclose(with_ida, ex(box, idx, frustum, folded, DBINS, STRIDE)[0], atol=1e-6)
+    assert not torch.allclose(with_ida, ex(box, idx, frustum, batch, DBINS, STRIDE)[0])

@@ -330,3 +330,29 @@ def test_decoded_sizes_grow_at_most_tenfold():
     residuals = torch.tensor([[0.0, 0.0, 0.0, 5.0, math.log(2.0), -5.0, 0.0, 0.0, 0.0]])
     sizes = coder.decode(boxes, residuals)[0, 3:6]
     assert sizes.tolist() == pytest.approx([20.0, 2.0, 1.5 * math.exp(-5.0)], rel=1e-6)
+
+
+def test_3d_blocks_reach_the_net_through_the_head_and_may_be_all_of_them():
+    head = RecurrentRefineHead(in_channels=2, block_channels=(4, 4), mlp_channels=(8, 8, 8), spatial_size=(3, 3),
+                               num_3d_blocks=1)
+    assert [type(b.conv1).__name__ for b in head.net.blocks3d] == ["Conv3d"] and len(head.net.blocks) == 1
+    every = RefineNet(3, block_channels=(4, 4), mlp_channels=(8,), spatial_size=(3, 3), num_3d_blocks=2)
+    assert len(every.blocks3d) == 2 and len(every.blocks) == 0
+    assert every(torch.rand(2, 3, 2, 3, 3))[0].shape == (2, 9)
+    with pytest.raises(ValueError, match="dims must be 2 or 3"):
+        ResidualBlock(3, 4, dims=4)
+
+
+def test_fused_sigma_weights_each_frames_sigma_by_the_fusion():
+    head = RecurrentRefineHead(in_channels=3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(5, 5))
+    log_sigma = torch.log(torch.tensor([[[1.0] * 9, [3.0] * 9], [[2.0] * 9, [0.5] * 9]]))   # (R=2, T=2, 9)
+    mask = torch.tensor([[True, True], [True, False]])[..., None].expand(2, 2, 9)
+    sigma = head.fused_sigma(dict(log_sigma=log_sigma, mask=mask))
+    # Row 0: softmax(-1, -3) weights of sigma 1 and 3; row 1: the past frame is invalid, sigma 2 alone.
+    w0 = math.exp(-1) / (math.exp(-1) + math.exp(-3))
+    assert sigma[0].tolist() == pytest.approx([w0 * 1 + (1 - w0) * 3] * 9, rel=1e-6)
+    assert sigma[1].tolist() == pytest.approx([2.0] * 9, rel=1e-6)
+    paper = RecurrentRefineHead(in_channels=3, block_channels=(4,), mlp_channels=(8, 8, 8), spatial_size=(5, 5),
+                                fusion="paper").fused_sigma(dict(log_sigma=log_sigma, mask=mask))
+    w0p = math.exp(1) / (math.exp(1) + math.exp(3))
+    assert paper[0, 0].item() == pytest.approx(w0p * 1 + (1 - w0p) * 3, rel=1e-6)

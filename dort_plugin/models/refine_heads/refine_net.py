@@ -33,6 +33,8 @@ class ResidualBlock(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, dims: int = 2):
         super().__init__()
+        if dims not in (2, 3):
+            raise ValueError(f"ResidualBlock: dims must be 2 or 3, got {dims}")
         conv, norm = (nn.Conv2d, nn.BatchNorm2d) if dims == 2 else (nn.Conv3d, nn.BatchNorm3d)
         self.conv1 = conv(in_channels, out_channels, 3, padding=1, bias=False)
         self.bn1 = norm(out_channels)
