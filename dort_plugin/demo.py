@@ -60,7 +60,7 @@ def _eta_hook(cfg: Config, name: str) -> None:
 SCORE_THR = 0.3  # the pictures draw predictions scoring at least this (the tracker's threshold)
 
 
-def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int = 20) -> Path:
+def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int = 20, progress: bool = True) -> Path:
     """The synthetic dataset at ``root`` (generated when absent) with its JSON info cache."""
     from dort_plugin.datasets.info_cache import create_infos, default_info_file
     from dort_plugin.datasets.synthetic import generate_synthetic_dataset
@@ -69,7 +69,7 @@ def ensure_dataset(root, scenes: int = 10, seed: int = 0, samples_per_scene: int
     if not (root / VERSION / "sample.json").is_file():
         print(f"[demo] generating the synthetic dataset ({scenes} scenes) in {root}")
         generate_synthetic_dataset(root, num_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed,
-                                   version=VERSION)
+                                   version=VERSION, progress=progress)
     if not default_info_file(root, VERSION).is_file():
         create_infos(root, VERSION)
     return root
@@ -238,7 +238,9 @@ def pictures(root, out_dir, infos, predictions, tracks_json, version: str = VERS
     paths.append(out_dir / "cameras.png")
     tracks, _ = read_results(str(tracks_json))
     scene_end = max((i for i in infos if i["scene_token"] == info["scene_token"]), key=lambda i: i["timestamp"])
-    cv2.imwrite(str(out_dir / "tracks_bev.png"), render_scene(infos, scene_end, tracks, SCORE_THR))
+    # Every track the tracker output: its tracking_score ranks tracks for AMOTA (a score sum over
+    # hits + track_score_hits, far below the detection scores), it is not a confidence to cut at.
+    cv2.imwrite(str(out_dir / "tracks_bev.png"), render_scene(infos, scene_end, tracks, 0.0))
     paths.append(out_dir / "tracks_bev.png")
     all_infos = NuScenesDataset(root, version, "all", info_file=f"dort_infos_{version}.json").infos
     depth_bias_report(all_infos, out_dir / "depth_bias")
@@ -298,7 +300,7 @@ def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", detector_iters: int =
                                            detector_iters, dort_iters=None if budget_minutes else dort_iters,
                                            budget_minutes=budget_minutes, scenes=scenes, seed=seed,
                                            samples_per_scene=samples_per_scene))
-    root = ensure_dataset(root, scenes, seed, samples_per_scene)
+    root = ensure_dataset(root, scenes, seed, samples_per_scene, progress)
     stages.done("synthetic dataset (generated if absent) and its info cache",
                 f"dort synth --out {root} --scenes {scenes} --seed {seed} --samples-per-scene {samples_per_scene} "
                 f"&& dort create-infos --root {root} --version {VERSION}")
