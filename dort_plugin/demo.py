@@ -267,11 +267,15 @@ def evaluate_existing(config, checkpoint, root, version, work_dir, progress: boo
     return dict(rows=rows, pictures=paths)
 
 
+def best_class_ap(metrics: dict) -> float:
+    """The highest per-class AP (``AP/<class>``, mean over distance thresholds); 0 without any."""
+    return max([float(v) for k, v in metrics.items() if k.startswith("AP/") and v == v] or [0.0])
+
+
 def detector_is_usable(metrics: dict, min_ap: float = MIN_DETECTOR_AP) -> bool:
-    """Whether a detector found anything: some class reaches ``min_ap`` (mean over distance
-    thresholds). Below it, every row built on the detector is noise, not a result."""
-    aps = [float(v) for k, v in metrics.items() if k.startswith("AP/") and v == v]
-    return bool(aps) and max(aps) >= min_ap
+    """Whether a detector found anything: some class reaches ``min_ap``. Below it, every row
+    built on the detector is noise, not a result."""
+    return best_class_ap(metrics) >= min_ap
 
 
 UNUSABLE = """
@@ -319,7 +323,7 @@ def run_demo(root=DEFAULT_ROOT, work_dir="work_dirs/demo", detector_iters: int =
     det_metrics = results["proposal detector"]["metrics"]
     usable = detector_is_usable(det_metrics)
     warning = "" if usable else UNUSABLE.format(
-        best=max([float(v) for k, v in det_metrics.items() if k.startswith("AP/")] or [0.0]),
+        best=best_class_ap(det_metrics),
         min_ap=MIN_DETECTOR_AP, iters=plan, more=max(2 * detector_iters, DETECTOR_ITERS))
     if warning:
         print(warning)

@@ -32,6 +32,7 @@ from dort_plugin.datasets.classes import ATTRIBUTES, CLASSES, DEFAULT_ATTRIBUTE,
 from dort_plugin.evaluation.table import BoxTable
 from dort_plugin.structures.backend import to_numpy
 from dort_plugin.structures.boxes import transform_boxes
+from dort_plugin.structures.nms import canonical_order
 from dort_plugin.structures.transforms import invert_transform, quaternion_yaw, yaw_to_quaternion
 from dort_plugin.utils.io import atomic_write_json
 
@@ -155,7 +156,7 @@ def _prediction_arrays(pred: dict, ego2global, tracking: bool, max_boxes: int) -
             raise SubmissionError(f"sample {token}: field 'track_ids' repeats an id")
     # Equal scores keep the tracker's canonical order (detection score descending, then x, y, z),
     # the order its tracking submission is written in, so both rank the boxes alike.
-    first = np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0], -det_scores)) if tracking else np.arange(len(scores))
+    first = canonical_order(boxes, det_scores) if tracking else np.arange(len(scores))
     order = first[np.argsort(-scores[first], kind="stable")][:max_boxes]
     out = {k: v[order] for k, v in boxes_to_global(boxes, ego2global).items()}
     out.update(token=token, scores=scores[order], labels=labels[order],

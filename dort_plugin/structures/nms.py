@@ -7,7 +7,8 @@
   boxes does not build a dense IoU matrix.
 
 All of them keep the best-scoring box and drop the lower-scoring ones it overlaps, then go on with
-the next box still kept (:func:`greedy_keep`).
+the next box still kept (:func:`greedy_keep`). :func:`canonical_order` is the score order that
+does not depend on the input's order (the tracker's, and the tracking metric's for equal scores).
 """
 from __future__ import annotations
 
@@ -15,6 +16,16 @@ import numpy as np
 import torch
 
 from dort_plugin.structures.iou import bev_iou, candidate_pairs, iou_3d_aligned, iou_3d_bounds
+
+
+def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """Indices sorting detections by score descending, ties by x, y, z (order-independent).
+
+    Args:
+        boxes: (N, 9) numpy boxes.
+        scores: (N,).
+    """
+    return np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0], -scores))
 
 
 def greedy_keep(num: int, better: np.ndarray, worse: np.ndarray) -> np.ndarray:

@@ -8,17 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from dort_plugin.registry import TASK_UTILS
-from dort_plugin.structures.nms import class_nms_3d
-
-
-def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
-    """Indices sorting detections by score descending, ties by x, y, z (order-independent).
-
-    Args:
-        boxes: (N, 9).
-        scores: (N,).
-    """
-    return np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0], -scores))
+from dort_plugin.structures.nms import canonical_order, class_nms_3d
 
 
 @TASK_UTILS.register_module()
