@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import hashlib
 import json
 import shutil
 import subprocess
@@ -122,7 +123,7 @@ def train_detector(stages: Stages, name: str, root, work: Path, iters: int) -> t
         res = demo.evaluate_stage(det_cfg, ckpt, det_cfg.work_dir, progress=False)
         return dict(row_of(res), usable=demo.detector_is_usable(res["metrics"]))
 
-    row = stages.run(f"{name}_detector", dict(iters=iters), train)
+    row = stages.run(f"{name}_detector", dict(iters=iters, config=digest(det_cfg)), train)
     if not row["usable"]:
         print(f"[paper_tables] WARNING: the {name} detector found nothing after {iters} iterations (no class "
               f"reaches AP {demo.MIN_DETECTOR_AP}): every row built on it is noise; use more --detector-iters",
@@ -147,7 +148,7 @@ def train_and_evaluate(stages: Stages, cfg, detector: str, variant: str, seed: i
         demo.train_stage(cfg, seed=seed, progress=False)
         return row_of(demo.evaluate_stage(cfg, ckpt, cfg.work_dir, progress=False))
 
-    spec = dict(iters=iters, seed=seed, detector=version_of(cfg.model.proposal_checkpoint))
+    spec = dict(iters=iters, seed=seed, detector=version_of(cfg.model.proposal_checkpoint), config=digest(cfg))
     return stages.run(f"{detector}_{variant}_seed{seed}", spec, run), ckpt
 
 
@@ -161,6 +162,14 @@ def evaluate_after_iterations(stages: Stages, cfg, ckpt, name: str, num_iters: i
         return row_of(demo.evaluate_stage(c, ckpt, out, progress=False))
 
     return stages.run(f"{name}_iters{num_iters}", dict(num_iters=num_iters, ckpt=version_of(ckpt)), run)
+
+
+def digest(cfg) -> str:
+    """A short hash of what a stage trains (model, schedule, optimiser, hooks): a stage trained under
+    another config is stale. The pipeline is left out: it drops the images once the cache is full."""
+    keys = ("model", "train_cfg", "optim_wrapper", "param_scheduler", "custom_hooks")
+    text = json.dumps({k: cfg.to_dict().get(k) for k in keys}, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
 def version_of(checkpoint) -> str:
