@@ -17,7 +17,12 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
      trained with 3; 0 is the proposals).
    * Tracking: every row carries AMOTA, AMOTP and recall of the same tracker fed the detector's
      boxes or DORT's refined boxes and velocities.
-3. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
+3. Where ours differs from the paper (docs/paper_vs_ours.md), each option of ``ABLATIONS`` is
+   trained like ``pred`` with the same seeds and compared with it: the camera-aligned grid, cells of
+   exactly 0.8 m, a 3D RefineNet block, a larger class-aware assignment radius, and joint
+   fine-tuning of the detector with DORT (``--ablations`` picks them; the paper's tables are written
+   first).
+4. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
    difference over seeds with its standard error (``dort_plugin.analysis.statistics``).
 
 Writes ``<out>/paper_tables.json`` and ``<out>/paper_tables.md`` (the section docs/results.md
@@ -64,6 +69,19 @@ VARIANTS = {
     ("pgd", "local_volume"): ("pred", {"model.num_frames": 1, "model.num_iters": 1}),
     ("pgd", "dort"): ("pred", {}),
 }
+# Where ours differs from the paper (docs/paper_vs_ours.md): each option trained like `pred` (BEVDepth,
+# predicted motion, the same seeds) and compared with it, paired by seed.
+# The class-aware radius: 4 m (the nuScenes matcher's widest threshold) for the vehicles, 3 m for the
+# two-wheelers, 2 m for barriers, pedestrians and cones, in the class order of the synthetic set.
+WIDE_RADII = (4.0, 4.0, 4.0, 4.0, 4.0, 2.0, 3.0, 3.0, 2.0, 2.0)
+ABLATIONS = {
+    "camera_axes": {"model.roi_extractor.axes": "camera"},
+    "exact_cells": {"model.roi_extractor.cells": "exact"},
+    "refine_3d": {"model.refine_head.num_3d_blocks": 1},
+    "wide_assignment": {"model.assigner.max_distance": WIDE_RADII},
+    "joint": {"model.freeze_proposal_detector": False, "model.cache_detector_outputs": False},
+}
+ABLATION_METRICS = (("mATE_moving", -1), ("mATE", -1), ("NDS", +1))
 FIG5_VARIANTS = ("pred", "static")
 FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
@@ -138,6 +156,18 @@ def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: in
     cfg.merge_from_dict(overrides)
     if motion == "gt":
         with_gt_annotations(cfg)
+    return cfg
+
+
+def ablation_config(det_cfg, det_ckpt, name: str, seed: int, work: Path, iters: int):
+    """The BEVDepth `pred` variant with one option of ``ABLATIONS`` changed."""
+    cfg = demo.dort_config(det_cfg, det_ckpt, "pred", work / "bevdepth" / f"ablation_{name}_seed{seed}", iters,
+                           config=DETECTORS["bevdepth"]["dort"])
+    cfg.merge_from_dict(ABLATIONS[name])
+    if not cfg.model.get("cache_detector_outputs", True):
+        # Joint training: the detector learns again, from its own (augmented) pipeline and losses.
+        cfg.train_dataloader.dataset.pipeline = copy.deepcopy(det_cfg.train_dataloader.dataset.pipeline)
+        cfg.model.pop("cache_dir", None)
     return cfg
 
 
@@ -235,6 +265,16 @@ def markdown(result: dict) -> str:
     for c in result["comparisons"]:
         lines.append(f"| {c['table']}: {c['a']} vs {c['b']} ({c['better']} is better) | {c['metric']} | "
                      f"{c['mean']:+.4f} ± {c['se']:.4f} | {'yes' if c['holds_2se'] else 'no'} |")
+    if "ablations" in result:
+        lines += ["", "**Where ours differs from the paper (BEVDepth, `pred` motion, one option changed)**", "",
+                  head, sep]
+        for v, r in result["ablations"].items():
+            lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+        lines += ["", "| option vs `pred` | metric | mean difference ± SE | better at 2 SE |",
+                  "| --- | --- | --- | --- |"]
+        for c in result["ablation_comparisons"]:
+            lines.append(f"| {c['ablation']} ({c['better']} is better) | {c['metric']} | "
+                         f"{c['mean']:+.4f} ± {c['se']:.4f} | {'yes' if c['holds_2se'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -282,13 +322,34 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
                             machine=args.machine))
+    write(result, out, start)  # the paper's tables first: the ablations below take long
+    if args.ablations:
+        det_cfg, det_ckpt, _ = detectors["bevdepth"]
+        ablations = {"pred": table5["pred"]}
+        for name in args.ablations:
+            runs = []
+            for seed in args.seeds:
+                print(f"[paper_tables] ablation {name} seed {seed}", flush=True)
+                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters)
+                runs.append(train_and_evaluate(stages, cfg, "bevdepth", f"ablation_{name}", seed, args.dort_iters)[0])
+            ablations[name] = per_seed(runs)
+        result["ablations"] = ablations
+        result["ablation_comparisons"] = [
+            dict(ablation=name, metric=m, better="lower" if sign < 0 else "higher", **d, holds_2se=holds(d, sign))
+            for name in args.ablations for m, sign in ABLATION_METRICS
+            for d in [paired_difference(ablations[name][m], ablations["pred"][m])]]
+        result["meta"]["wall_minutes"] = (time.time() - start) / 60
+        write(result, out, start)
+    return result
+
+
+def write(result: dict, out: Path, start: float) -> None:
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "paper_tables.json", result, indent=2)
     atomic_write_text(out / "paper_tables.md", markdown(result))
     print(markdown(result))
     print(f"[paper_tables] wrote {out / 'paper_tables.json'} and {out / 'paper_tables.md'} "
-          f"in {(time.time() - start) / 60:.1f} min")
-    return result
+          f"after {(time.time() - start) / 60:.1f} min", flush=True)
 
 
 def main(argv=None) -> int:
@@ -300,6 +361,8 @@ def main(argv=None) -> int:
     parser.add_argument("--detector-iters", type=int, default=2 * demo.DETECTOR_ITERS)
     parser.add_argument("--dort-iters", type=int, default=demo.DORT_ITERS)
     parser.add_argument("--fig5-iters", type=int, nargs="+", default=list(FIG5_ITERS))
+    parser.add_argument("--ablations", nargs="*", default=list(ABLATIONS), choices=list(ABLATIONS),
+                        help="the options of docs/paper_vs_ours.md measured against `pred` (none: skip)")
     parser.add_argument("--machine", default="the 2-core CPU machine", help="named in the tables' caption")
     parser.add_argument("--smoke", action="store_true", help="2 iterations, 1 seed, a tiny dataset")
     args = parser.parse_args(argv)
