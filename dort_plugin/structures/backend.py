@@ -63,3 +63,21 @@ def eps_for(x) -> float:
     if is_tensor(x):
         return 1e-9 if dtype == torch.float64 else 1e-4
     return 1e-9 if dtype == np.float64 else 1e-4
+
+
+def nonzero_2d(mask):
+    """Row and column indices ``(i, j)`` of the true entries of a 2D mask, in row-major order.
+
+    For numpy, the flat indices of the raveled mask split by division: several times faster than
+    ``np.nonzero`` on a 2D mask (the tracker does this on every frame).
+    """
+    if is_tensor(mask):
+        return torch.where(mask)
+    flat = mask.ravel().nonzero()[0]
+    rows = flat // mask.shape[1]
+    return rows, flat - rows * mask.shape[1]
+
+
+def clamp_min(x, low: float):
+    """``max(x, low)`` elementwise, numpy or torch (gradient 1 above ``low``, 0 below)."""
+    return x.clamp_min(low) if is_tensor(x) else np.maximum(x, low)

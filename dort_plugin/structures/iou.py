@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from dort_plugin.structures.backend import arange_like, cast_like, eps_for, namespace
+from dort_plugin.structures.backend import arange_like, cast_like, clamp_min, eps_for, namespace, nonzero_2d
 from dort_plugin.structures.boxes import H, L, W, X, Y, Z, bev_corners, check_boxes
 
 
@@ -92,8 +92,7 @@ def _overlap_z(a, b):
     xp = namespace(a, b)
     top = xp.minimum(a[..., Z] + a[..., H] / 2, b[..., Z] + b[..., H] / 2)
     bottom = xp.maximum(a[..., Z] - a[..., H] / 2, b[..., Z] - b[..., H] / 2)
-    overlap = top - bottom
-    return xp.where(overlap > 0, overlap, 0.0)
+    return clamp_min(top - bottom, 0.0)
 
 
 def _aligned(a, b, mode: str):
@@ -107,30 +106,64 @@ def _aligned(a, b, mode: str):
         area_a, area_b = area_a * a[:, H], area_b * b[:, H]
     union = area_a + area_b - inter
     eps = eps_for(a)
-    return inter / xp.where(union > eps, union, eps)
+    return inter / clamp_min(union, eps)
 
 
-def _lens_area(r1, r2, d):
-    """Area of the intersection of circles of radii ``r1``, ``r2`` whose centres are ``d`` apart."""
+def _lens_lower(r1, r2, d):
+    """A lower bound of the area of the intersection (the lens) of circles of radii ``r1``, ``r2``
+    whose centres are ``d`` apart: the largest circle that fits in both, of radius
+    ``(r1 + r2 - d) / 2`` (at most the smaller circle); no trigonometry."""
     xp = namespace(r1, r2, d)
-    d_safe = xp.where(d > 0, d, 1.0)
-    c1 = xp.clip((d * d + r1 * r1 - r2 * r2) / (2 * d_safe * r1), -1.0, 1.0)
-    c2 = xp.clip((d * d + r2 * r2 - r1 * r1) / (2 * d_safe * r2), -1.0, 1.0)
-    k = (r1 + r2 - d) * (d + r1 - r2) * (d - r1 + r2) * (d + r1 + r2)  # 16 x triangle area^2
-    kite = 0.5 * xp.sqrt(xp.where(k > 0, k, 0.0))
-    area = r1 * r1 * xp.arccos(c1) + r2 * r2 * xp.arccos(c2) - kite
-    area = xp.where(d >= r1 + r2, 0.0, area)
+    inner = xp.minimum(clamp_min(r1 + r2 - d, 0.0), 2.0 * xp.minimum(r1, r2))
+    return (math.pi / 4) * inner * inner
+
+
+def _lens_upper(r1, r2, d):
+    """An upper bound of the lens area of :func:`_lens_lower`: the lens lies in the rectangle as long
+    as its extent along the centre line (``r1 + r2 - d``) and as wide as the smaller circle, and
+    in the smaller circle."""
+    xp = namespace(r1, r2, d)
     small = xp.minimum(r1, r2)
-    return xp.where(d <= xp.abs(r1 - r2), math.pi * small * small, area)
+    return small * xp.minimum(2.0 * clamp_min(r1 + r2 - d, 0.0), math.pi * small)
+
+
+def overlap_stats(boxes):
+    """Per-box quantities (6, N) of the cheap overlap tests: inscribed and circumscribed BEV radii,
+    footprint area, volume, top and bottom z. Computed once per box, gathered per pair."""
+    boxes = check_boxes(boxes)
+    xp = namespace(boxes)
+    length, width, height, z = boxes[:, L], boxes[:, W], boxes[:, H], boxes[:, Z]
+    area = length * width
+    return xp.stack([xp.minimum(length, width) / 2, xp.sqrt(length * length + width * width) / 2,
+                     area, area * height, z + height / 2, z - height / 2])
+
+
+def iou_3d_bounds_of(stats_a, stats_b, d):
+    """:func:`iou_3d_bounds` from the pairs' :func:`overlap_stats` (6, P) and centre distances (P,)."""
+    xp = namespace(stats_a, stats_b, d)
+    r_a, big_a, area_a, vol_a, top_a, bottom_a = stats_a
+    r_b, big_b, area_b, vol_b, top_b, bottom_b = stats_b
+    inner = _lens_lower(r_a, r_b, d)
+    outer = xp.minimum(_lens_upper(big_a, big_b, d), xp.minimum(area_a, area_b))
+    dz = clamp_min(xp.minimum(top_a, top_b) - xp.maximum(bottom_a, bottom_b), 0.0)
+    vol = vol_a + vol_b
+    eps = eps_for(d)
+
+    def iou(inter_bev):
+        inter = inter_bev * dz
+        return inter / clamp_min(vol - inter, eps)
+
+    return iou(inner), iou(outer)
 
 
 def iou_3d_bounds(a, b):
     """Cheap lower and upper bounds (N,) of :func:`iou_3d_aligned` of ``a[i]`` and ``b[i]``.
 
-    A footprint contains its inscribed circle and lies in its circumscribed one, so the overlap
-    of the inscribed circles bounds the BEV intersection from below and that of the circumscribed
-    ones (capped by the smaller footprint) from above; the vertical overlap is exact. Used to
-    decide IoU thresholds without the polygon clipping for most pairs.
+    A footprint contains its inscribed circle and lies in its circumscribed one, so a lower bound
+    of the overlap of the inscribed circles bounds the BEV intersection from below and an upper
+    bound of that of the circumscribed ones (capped by the smaller footprint) from above; the
+    vertical overlap is exact. Used to decide IoU thresholds without the polygon clipping for most
+    pairs (a few array operations: the tracker runs this on every frame).
 
     Returns:
         lower, upper: (N,) with ``lower <= iou_3d_aligned(a, b) <= upper``.
@@ -138,22 +171,22 @@ def iou_3d_bounds(a, b):
     a, b = check_boxes(a, "a"), check_boxes(b, "b")
     xp = namespace(a, b)
     dx, dy = a[:, X] - b[:, X], a[:, Y] - b[:, Y]
-    d = xp.sqrt(dx * dx + dy * dy)
-    area_a, area_b = a[:, L] * a[:, W], b[:, L] * b[:, W]
-    inner = _lens_area(xp.minimum(a[:, L], a[:, W]) / 2, xp.minimum(b[:, L], b[:, W]) / 2, d)
-    outer = _lens_area(xp.sqrt(a[:, L] ** 2 + a[:, W] ** 2) / 2,
-                       xp.sqrt(b[:, L] ** 2 + b[:, W] ** 2) / 2, d)
-    outer = xp.minimum(outer, xp.minimum(area_a, area_b))
-    dz = _overlap_z(a, b)
-    vol_a, vol_b = area_a * a[:, H], area_b * b[:, H]
-    eps = eps_for(a)
+    return iou_3d_bounds_of(overlap_stats(a), overlap_stats(b), xp.sqrt(dx * dx + dy * dy))
 
-    def iou(inter_bev):
-        inter = inter_bev * dz
-        union = vol_a + vol_b - inter
-        return inter / xp.where(union > eps, union, eps)
 
-    return iou(inner), iou(outer)
+def close_pairs(xa, ya, ra, xb, yb, rb):
+    """Index pairs ``(ia, ib)`` of circles that meet, in row-major order, and their squared centre
+    distances (P,).
+
+    Args:
+        xa, ya, ra: (N,) centres and radii of the first set; xb, yb, rb: (M,) of the second.
+    """
+    dx = xa[:, None] - xb[None, :]
+    dy = ya[:, None] - yb[None, :]
+    d2 = dx * dx + dy * dy
+    reach = ra[:, None] + rb[None, :]
+    ia, ib = nonzero_2d(d2 < reach * reach)
+    return ia, ib, d2[ia, ib]
 
 
 def candidate_pairs(a, b, mode: str = "bev"):
@@ -170,11 +203,9 @@ def candidate_pairs(a, b, mode: str = "bev"):
         ia, ib: (P,) integer indices into ``a`` and ``b``, in row-major order.
     """
     xp = namespace(a, b)
-    dx = a[:, None, X] - b[None, :, X]
-    dy = a[:, None, Y] - b[None, :, Y]
-    reach = (xp.sqrt(a[:, L] ** 2 + a[:, W] ** 2)[:, None]
-             + xp.sqrt(b[:, L] ** 2 + b[:, W] ** 2)[None, :]) / 2
-    ia, ib = xp.where(dx * dx + dy * dy < reach * reach)
+    reach_a = xp.sqrt(a[:, L] ** 2 + a[:, W] ** 2) / 2
+    reach_b = xp.sqrt(b[:, L] ** 2 + b[:, W] ** 2) / 2
+    ia, ib, _ = close_pairs(a[:, X], a[:, Y], reach_a, b[:, X], b[:, Y], reach_b)
     if mode == "3d" and len(ia):
         keep = _overlap_z(a[ia], b[ib]) > 0
         ia, ib = ia[keep], ib[keep]

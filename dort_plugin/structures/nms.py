@@ -15,7 +15,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dort_plugin.structures.iou import bev_iou, candidate_pairs, iou_3d_aligned, iou_3d_bounds
+from dort_plugin.structures.iou import bev_iou, close_pairs, iou_3d_aligned, iou_3d_bounds_of, overlap_stats
+
+# Metres between classes for class-aware tests by position offsets: far beyond any box or gate
+# ((1e6 m)^2 over a variance of up to 1e10 m^2 still exceeds any Mahalanobis gate).
+CLASS_OFFSET = 1e6
 
 
 def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -112,17 +116,23 @@ def class_nms_3d(boxes: np.ndarray, labels: np.ndarray, iou_threshold: float) ->
     Returns:
         (K,) indices of the kept boxes, ascending (i.e. still by score).
     """
-    # BEV candidates suffice: a pair without vertical overlap gets IoU 0 below.
-    better, worse = candidate_pairs(boxes, boxes)                      # row-major order
-    same = (better < worse) & (labels[better] == labels[worse])
-    better, worse = better[same], worse[same]
+    # BEV candidates suffice: a pair without vertical overlap gets IoU 0 below. Each class is
+    # moved CLASS_OFFSET metres along x (as torchvision's batched NMS does): boxes of different
+    # classes never meet, without a (N, N) label comparison.
+    stats = overlap_stats(boxes)                                       # (6, N)
+    x = boxes[:, 0] + CLASS_OFFSET * labels
+    better, worse, d2 = close_pairs(x, boxes[:, 1], stats[1], x, boxes[:, 1], stats[1])
+    tri = np.flatnonzero(better < worse)                               # still row-major
+    better, worse, d2 = better.take(tri), worse.take(tri), d2.take(tri)
     if len(better):
         # Circle bounds decide most pairs; the exact IoU runs on the undecided rest only.
-        lower, upper = iou_3d_bounds(boxes[better], boxes[worse])
+        # (``take``: several times faster than fancy indexing on these few pairs.)
+        lower, upper = iou_3d_bounds_of(stats.take(better, 1), stats.take(worse, 1),
+                                        np.sqrt(d2))
         over = lower > iou_threshold
         undecided = np.flatnonzero(~over & (upper > iou_threshold))
         if len(undecided):
-            over[undecided] = iou_3d_aligned(boxes[better[undecided]],
-                                             boxes[worse[undecided]]) > iou_threshold
+            over[undecided] = iou_3d_aligned(boxes.take(better.take(undecided), 0),
+                                             boxes.take(worse.take(undecided), 0)) > iou_threshold
         better, worse = better[over], worse[over]  # still ascending ``better``
     return np.flatnonzero(greedy_keep(len(boxes), better, worse))

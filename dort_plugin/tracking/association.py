@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from dort_plugin.structures.boxes import shift_boxes_in_time
+from dort_plugin.structures.nms import CLASS_OFFSET
 from dort_plugin.structures.transforms import apply_transform
 
 
@@ -71,20 +72,30 @@ def mahalanobis_matrix(det_xy: np.ndarray, det_var: np.ndarray, det_labels: np.n
         gate: largest accepted squared distance (chi-square with 2 degrees of freedom: 9.21 keeps
             99 % of true matches).
     """
-    dx = det_xy[:, None, 0] - track_xy[None, :, 0]
-    dy = det_xy[:, None, 1] - track_xy[None, :, 1]
-    d2 = (dx * dx + dy * dy) / (det_var[:, None] + track_var[None, :])
-    allowed = (det_labels[:, None] == track_labels[None, :]) & (d2 <= gate)
-    return np.where(allowed, d2, np.inf)
+    # Each class is moved CLASS_OFFSET metres along x (as torchvision's batched NMS does), so
+    # pairs of different classes land far beyond any gate without a (D, T) label comparison.
+    dx = (det_xy[:, 0] + CLASS_OFFSET * det_labels)[:, None] - (track_xy[:, 0] + CLASS_OFFSET * track_labels)
+    dy = det_xy[:, 1, None] - track_xy[:, 1]
+    d2 = dx * dx
+    d2 += dy * dy
+    d2 /= det_var[:, None] + track_var
+    d2[d2 > gate] = np.inf
+    return d2
+
+
+# Below this many candidate pairs (the usual case: gated costs leave about one per detection)
+# a plain loop over the sorted pairs beats the array rounds, whose every step costs a few µs.
+LOOP_PAIRS = 128
 
 
 def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.ndarray:
     """Greedy one-to-one matching in ascending cost, ties by detection score (descending).
 
-    Exactly the loop "take the cheapest pair whose detection and track are both free", without
-    the loop over pairs: a pair that is the cheapest of both its row and its column among the
-    remaining pairs is the one the loop would take, so rounds of such mutual minima (on the
-    pairs' ranks, which break ties) remove all of the loop's pairs, usually in one or two rounds.
+    Exactly the loop "take the cheapest pair whose detection and track are both free". With many
+    candidate pairs it runs without the loop over pairs: a pair that is the cheapest of both its
+    row and its column among the remaining pairs is the one the loop would take, so rounds of such
+    mutual minima (on the pairs' ranks, which break ties) remove all of the loop's pairs, usually
+    in one or two rounds.
 
     Args:
         cost: (D, T) costs, ``inf`` for impossible pairs.
@@ -95,11 +106,15 @@ def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.
     Returns:
         (K, 2) int array of ``(detection, track)`` pairs, in the loop's order.
     """
-    di, ti = np.nonzero(np.isfinite(cost))
-    if not len(di):
+    flat = np.isfinite(cost).ravel().nonzero()[0]   # the finite pairs, row-major
+    if not len(flat):
         return np.zeros((0, 2), dtype=np.int64)
-    keys = (ti, -det_scores[di], cost[di, ti])
-    order = np.lexsort(keys if priority is None else keys + (priority[di],))
+    di = flat // cost.shape[1]
+    ti = flat - di * cost.shape[1]
+    keys = (ti, -det_scores.take(di), cost.take(flat))
+    order = np.lexsort(keys if priority is None else keys + (np.take(priority, di),))
+    if len(order) <= LOOP_PAIRS:
+        return _pair_loop(di.take(order), ti.take(order), cost.shape)
     unused = len(order)
     rank = np.full(cost.shape, unused, dtype=np.int64)
     rank[di[order], ti[order]] = np.arange(len(order))
@@ -118,3 +133,24 @@ def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.
         rank[:, t] = unused
     found = np.concatenate(found)
     return found[np.argsort(found[:, 0])][:, 1:]
+
+
+def _pair_loop(dets: np.ndarray, tracks: np.ndarray, shape: tuple) -> np.ndarray:
+    """The greedy loop itself over pairs already in order: (K, 2) ``(detection, track)``.
+
+    A pair alone in its row and its column is taken whatever the order (nothing competes for
+    it), so only the contested pairs go through the Python loop: with gated costs, few do.
+    """
+    lone = (np.bincount(dets, minlength=shape[0]).take(dets) == 1) & \
+        (np.bincount(tracks, minlength=shape[1]).take(tracks) == 1)
+    contested = np.flatnonzero(~lone)
+    if len(contested):
+        used_d, used_t = set(), set()
+        for k, d, t in zip(contested.tolist(), dets.take(contested).tolist(),
+                           tracks.take(contested).tolist()):
+            if d not in used_d and t not in used_t:
+                used_d.add(d)
+                used_t.add(t)
+                lone[k] = True
+    taken = np.flatnonzero(lone)                      # in the loop's order
+    return np.stack([dets.take(taken), tracks.take(taken)], axis=1)

@@ -25,8 +25,7 @@ from dort_plugin.structures.transforms import invert_transform
 from dort_plugin.tracking.class_params import DEFAULT_DISTANCE_GATES, per_class
 from dort_plugin.tracking.motion_model import ConstantVelocityKalman
 from dort_plugin.tracking.preprocess import DetectionPreprocessor
-
-MEASURED_COLUMNS = [0, 1, 7, 8]
+from dort_plugin.tracking.tracker import MEASURED_COLUMNS
 
 
 def _output(token, boxes, scores, labels, ids, keep):

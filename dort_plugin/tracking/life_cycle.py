@@ -34,7 +34,9 @@ class Tracks:
 
     def select(self, index) -> "Tracks":
         """The tracks at ``index`` (bool mask or integer indices)."""
-        return Tracks(*(getattr(self, name)[index] for name in _FIELDS))
+        index = np.asarray(index)
+        index = np.flatnonzero(index) if index.dtype == bool else index
+        return Tracks(*(getattr(self, name).take(index, 0) for name in _FIELDS))  # take: fast
 
     def extend(self, other: "Tracks") -> "Tracks":
         """These tracks followed by ``other``'s."""
@@ -82,7 +84,7 @@ class LifeCycle:
             tracks: the tracks before births.
             matched: (T,) bool, whether each track got a detection this frame.
         """
-        tracks.misses = np.where(matched, 0, tracks.misses + 1)
+        tracks.misses = (tracks.misses + 1) * ~matched   # 0 when matched
         tracks.hits = tracks.hits + matched
         alive = tracks.misses <= self.max_misses
         return tracks if alive.all() else tracks.select(alive)

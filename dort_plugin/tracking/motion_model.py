@@ -68,7 +68,8 @@ class ConstantVelocityKalman:
             rel * np.sqrt(measurements[:, 0] ** 2 + measurements[:, 1] ** 2)
         if sigmas is not None:
             std = np.where(np.isfinite(sigmas), sigmas, std)
-        return np.broadcast_to(std * std, (len(measurements),))
+        var = std * std
+        return var if np.ndim(var) else np.full(len(measurements), var)
 
     def initiate(self, measurements: np.ndarray, labels: np.ndarray, pos_var=None):
         """New tracks from detections.
@@ -88,13 +89,18 @@ class ConstantVelocityKalman:
 
     def predict(self, state: np.ndarray, cov: np.ndarray, labels: np.ndarray, dt: float):
         """Propagate (N, 4) states and (N, 2, 2) covariances by ``dt`` seconds."""
-        f = np.array([[1.0, dt], [0.0, 1.0]])
-        q = np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt * dt]])  # white-noise accel.
+        # x' = x + dt v on both axes; P' = F P F^T + Q with F = [[1, dt], [0, 1]] and the
+        # white-noise-acceleration Q = accel_var [[dt^4/4, dt^3/2], [dt^3/2, dt^2]], written out
+        # per entry of the symmetric P = [[a, b], [b, c]] (cheaper than batched matrix products).
         accel_var = self._var(self.accel_std, labels)
-        accel_var = accel_var[:, None, None] if np.ndim(accel_var) else accel_var
-        # Rows (position, velocity) x columns (x, y): x' = x + dt v on both axes at once.
-        new_state = (f @ state.reshape(-1, 2, 2)).reshape(-1, 4)
-        return new_state, f @ cov @ f.T + accel_var * q
+        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+        new_cov = np.empty_like(cov)
+        new_cov[:, 0, 0] = a + dt * (2.0 * b + dt * c) + accel_var * (dt ** 4 / 4)
+        new_cov[:, 0, 1] = new_cov[:, 1, 0] = b + dt * c + accel_var * (dt ** 3 / 2)
+        new_cov[:, 1, 1] = c + accel_var * (dt * dt)
+        new_state = state.copy()
+        new_state[:, :2] += dt * state[:, 2:]
+        return new_state, new_cov
 
     @staticmethod
     def change_frame(state: np.ndarray, cov: np.ndarray, a2b: np.ndarray):
@@ -102,8 +108,11 @@ class ConstantVelocityKalman:
 
         The covariance is rotation-invariant (see the module doc) and is returned as is.
         """
-        rot = a2b[:2, :2]
-        new_state = np.concatenate([state[:, :2] @ rot.T + a2b[:2, 3], state[:, 2:] @ rot.T], 1)
+        # Positions rotate and shift, velocities only rotate: one (4, 4) product for both.
+        m = np.zeros((4, 4))
+        m[:2, :2] = m[2:, 2:] = a2b[:2, :2].T
+        new_state = state @ m
+        new_state[:, :2] += a2b[:2, 3]
         return new_state, cov
 
     def update(self, state: np.ndarray, cov: np.ndarray, measurements: np.ndarray,

@@ -43,7 +43,7 @@ class DetectionPreprocessor:
             keep &= self._tracked[np.minimum(labels, len(self._tracked) - 1)] & \
                 (labels < len(self._tracked))
         idx = np.flatnonzero(keep)
-        idx = idx[canonical_order(boxes[idx], scores[idx])]
+        idx = idx.take(canonical_order(boxes.take(idx, 0), scores.take(idx)))
         if self.nms_iou_threshold is not None and len(idx) > 1:
-            idx = idx[class_nms_3d(boxes[idx], labels[idx], self.nms_iou_threshold)]
+            idx = idx.take(class_nms_3d(boxes.take(idx, 0), labels.take(idx), self.nms_iou_threshold))
         return idx

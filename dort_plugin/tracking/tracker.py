@@ -36,7 +36,7 @@ from dort_plugin.tracking.preprocess import DetectionPreprocessor
 
 FRAME_KEYS = ("sample_token", "scene_token", "timestamp", "ego2global", "boxes", "scores", "labels")
 # Columns of a box that the Kalman filter measures: x, y, vx, vy.
-MEASURED_COLUMNS = [0, 1, 7, 8]
+MEASURED_COLUMNS = np.array([0, 1, 7, 8])
 ASSOCIATIONS = ("mahalanobis", "distance")
 
 
@@ -186,12 +186,14 @@ class Tracker:
             raise ValueError(f"sample {token}: timestamp {timestamp} goes back in time from sample "
                              f"{self._sample_token} ({self._timestamp}) in scene {self._scene}")
 
+        # ``take`` rather than fancy indexing throughout: several times faster on these small
+        # arrays, and the tracker runs at thousands of frames per second.
         keep = self.preprocess(boxes, scores, labels)
-        boxes, scores, labels = boxes[keep], scores[keep], labels[keep]
-        measurements = boxes[:, MEASURED_COLUMNS]
+        boxes, scores, labels = boxes.take(keep, 0), scores.take(keep), labels.take(keep)
+        measurements = boxes.take(MEASURED_COLUMNS, 1)
         pos_var = self.motion.position_var(measurements, labels,
-                                           None if sigmas is None else sigmas[keep])
-        high = scores >= self.score_thresholds[labels]
+                                           None if sigmas is None else sigmas.take(keep))
+        high = scores >= self.score_thresholds.take(labels)
         track_ids = np.full(len(keep), -1, dtype=np.int64)
         out_scores = np.zeros(len(keep))
 
@@ -199,27 +201,27 @@ class Tracker:
         if len(self.tracks):
             self._associate(boxes, scores, labels, high, measurements, pos_var, timestamp,
                             ego2global, global2ego, track_ids, out_scores)
-        born = (track_ids < 0) & high
-        state, cov = self.motion.initiate(measurements[born], labels[born], pos_var[born])
-        births = self.life_cycle.birth(labels[born], state, cov, scores[born])
+        born = np.flatnonzero((track_ids < 0) & high)
+        born_labels = labels.take(born)
+        state, cov = self.motion.initiate(measurements.take(born, 0), born_labels, pos_var.take(born))
+        births = self.life_cycle.birth(born_labels, state, cov, scores.take(born))
         track_ids[born] = births.ids
         out_scores[born] = births.score_sum / (1.0 + self.track_score_hits)
         self.tracks = self.tracks.extend(births)
 
         self._timestamp, self._sample_token = timestamp, token
         self._ego2global, self._global2ego = ego2global, global2ego
-        out = track_ids >= 0
-        return dict(sample_token=token, boxes=boxes[out], scores=out_scores[out],
-                    labels=labels[out], track_ids=track_ids[out], det_indices=keep[out])
+        out = np.flatnonzero(track_ids >= 0)
+        return dict(sample_token=token, boxes=boxes.take(out, 0), scores=out_scores.take(out),
+                    labels=labels.take(out), track_ids=track_ids.take(out), det_indices=keep.take(out))
 
-    def _costs(self, det, boxes, labels, pos_var, track_xy, track_var, tracks, cur2prev, dt):
-        """Association costs (len(det), T) of detections ``det`` against the tracks."""
+    def _costs(self, boxes, labels, pos_var, track_xy, track_var, tracks, cur2prev, dt):
+        """Association costs (K, T) of the detections against the tracks."""
         if self.association == "mahalanobis":
-            return mahalanobis_matrix(boxes[det, :2], pos_var[det], labels[det], track_xy,
-                                      track_var, tracks.labels, self.mahalanobis_gate)
-        det_xy = detections_in_previous_frame(boxes[det], cur2prev, dt)
-        return distance_matrix(det_xy, labels[det], tracks.state[:, :2], tracks.labels,
-                               self.gates)
+            return mahalanobis_matrix(boxes[:, :2], pos_var, labels, track_xy, track_var,
+                                      tracks.labels, self.mahalanobis_gate)
+        det_xy = detections_in_previous_frame(boxes, cur2prev, dt)
+        return distance_matrix(det_xy, labels, tracks.state[:, :2], tracks.labels, self.gates)
 
     def _associate(self, boxes, scores, labels, high, measurements, pos_var, timestamp,
                    ego2global, global2ego, track_ids, out_scores):
@@ -234,16 +236,16 @@ class Tracker:
         state, cov = self.motion.predict(tracks.state, tracks.cov, tracks.labels, dt)
         state, cov = self.motion.change_frame(state, cov, prev2cur)
         # Both stages in one greedy pass: high-score pairs first, then low-score ones.
-        every = np.arange(len(scores))
-        cost = self._costs(every, boxes, labels, pos_var, state[:, :2], cov[:, 0, 0], tracks,
-                           cur2prev, dt)
-        det, trk = greedy_match(cost, scores, priority=(~high).astype(np.int64)).T
+        cost = self._costs(boxes, labels, pos_var, state[:, :2], cov[:, 0, 0], tracks, cur2prev, dt)
+        det, trk = greedy_match(cost, scores, priority=~high).T
         matched = np.zeros(len(tracks), dtype=bool)
         matched[trk] = True
-        state[trk], cov[trk] = self.motion.update(state[trk], cov[trk], measurements[det],
-                                                  labels[det], pos_var[det])
+        state[trk], cov[trk] = self.motion.update(state.take(trk, 0), cov.take(trk, 0),
+                                                  measurements.take(det, 0), labels.take(det),
+                                                  pos_var.take(det))
         tracks.state, tracks.cov = state, cov
-        tracks.score_sum[trk] += scores[det]
-        track_ids[det] = tracks.ids[trk]
-        out_scores[det] = tracks.score_sum[trk] / (tracks.hits[trk] + 1 + self.track_score_hits)
+        score_sum = tracks.score_sum.take(trk) + scores.take(det)
+        tracks.score_sum[trk] = score_sum
+        track_ids[det] = tracks.ids.take(trk)
+        out_scores[det] = score_sum / (tracks.hits.take(trk) + (1 + self.track_score_hits))
         self.tracks = self.life_cycle.step(tracks, matched)
