@@ -28,9 +28,21 @@ def synthetic_root(tmp_path_factory):
 
 
 @pytest.fixture(params=DEVICES)
-def device(request) -> torch.device:
-    """The device a model test runs on (parametrised: ``cpu``, and ``cuda`` when available)."""
-    return torch.device(request.param)
+def device(request):
+    """The device a model test runs on (parametrised: ``cpu``, and ``cuda`` when available).
+
+    On CUDA, TF32 is off for the test (cuDNN convolutions default to it): float32 keeps its full
+    precision, as on the CPU, so the tolerances the CPU run asserts hold on the GPU too."""
+    dev = torch.device(request.param)
+    if dev.type != "cuda":
+        yield dev
+        return
+    saved = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
+    torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = False
+    try:
+        yield dev
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved
 
 
 @pytest.fixture

@@ -41,9 +41,9 @@ def ring_of_cameras(n, fx, w, h):
 
 
 @pytest.mark.parametrize("name,frames", [("bevdepth_r18_synthetic.py", 1), ("bevdepth_r18_2key_synthetic.py", 2)])
-def test_synthetic_configs_run_on_full_size_input(name, frames):
+def test_synthetic_configs_run_on_full_size_input(name, frames, device, to_device):
     torch.manual_seed(0)
-    model = MODELS.build(load_model_cfg(name))
+    model = MODELS.build(load_model_cfg(name)).to(device)
     h, w = 224, 400  # the synthetic generator's image size
     k, cam2ref = ring_of_cameras(6, 100.0, w, h)
     batch = dict(img=torch.randn(1, frames, 6, 3, h, w), intrinsics=k.expand(1, frames, 6, 3, 3),
@@ -53,6 +53,7 @@ def test_synthetic_configs_run_on_full_size_input(name, frames):
                  gt_boxes=[torch.tensor([[10.0, 3.0, 0.8, 4.0, 1.8, 1.5, 0.3, 5.0, 0.0]])],
                  gt_labels=[torch.tensor([0])])
     batch["depth_gt"][..., 100:110, 150:160] = 12.0
+    batch = to_device(batch)
     with torch.no_grad():
         feats = model.extract_feat(batch)
         assert feats["frustum"]["depth"].shape == (1, frames, 6, 40, 14, 25)
@@ -62,17 +63,17 @@ def test_synthetic_configs_run_on_full_size_input(name, frames):
 
 
 @pytest.mark.parametrize("name,frames", [("bevdepth_r50_nuscenes.py", 1), ("bevdepth_r50_2key_nuscenes.py", 2)])
-def test_paper_configs_build(name, frames):
+def test_paper_configs_build(name, frames, device):
     cfg = load_model_cfg(name)
     assert cfg["img_backbone"]["init_cfg"]["checkpoint"].endswith("resnet50-0676ba61.pth")
     cfg["img_backbone"]["init_cfg"] = None  # no ImageNet file in the test environment
-    model = MODELS.build(cfg)
+    model = MODELS.build(cfg).to(device)
     vt = model.view_transformer
     assert vt.num_bins == 112 and vt.bev_shape == (128, 128) and model.num_frames == frames
     assert model.bev_backbone.layer1[0].conv1.in_channels == 80 * frames
     # Channel wiring of BEV encoder + head on a 32x32 crop of the grid (the full-size stages are
     # too slow for a unit test on CPU).
     with torch.no_grad():
-        bev = torch.zeros(1, 80 * frames, 32, 32)
+        bev = torch.zeros(1, 80 * frames, 32, 32, device=device)
         out = model.bbox_head(model.bev_neck([bev] + list(model.bev_backbone(bev))))
     assert out["heatmap"].shape == (1, 10, 32, 32)

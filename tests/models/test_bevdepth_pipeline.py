@@ -53,18 +53,19 @@ def footprint_mask(boxes: torch.Tensor, margin: float) -> torch.Tensor:
     return mask
 
 
-def test_lifted_lidar_depth_lands_in_the_boxes(batch):
+def test_lifted_lidar_depth_lands_in_the_boxes(batch, device, to_device):
     """At stride 1 every lidar pixel is lifted at its bin centre; the raised ones (0.3-3 m: not
     the road) must fall in the boxes, and far less in the same boxes turned by 90 degrees about the
     ego (the synthetic road runs along x with objects on both sides, so a mirror image of the boxes
     would land on other objects)."""
     vt = LSSViewTransformer(in_channels=1, context_channels=1, dbound=(1.0, 41.0, 0.5), xbound=FINE,
-                            ybound=FINE, zbound=(0.3, 3.0, 2.7), stride=1)
-    b, _, n, h, w = batch["depth_gt"].shape
-    onehot = depth_targets(batch["depth_gt"][:, 0].flatten(0, 1), 1, vt.dbound)  # (B*N, H, W, D)
+                            ybound=FINE, zbound=(0.3, 3.0, 2.7), stride=1).to(device)
+    dev = to_device(batch)
+    b, _, n, h, w = dev["depth_gt"].shape
+    onehot = depth_targets(dev["depth_gt"][:, 0].flatten(0, 1), 1, vt.dbound)  # (B*N, H, W, D)
     depth = onehot.permute(0, 3, 1, 2).reshape(b, n, -1, h, w)
-    bev = vt.splat(depth, torch.ones(b, n, 1, h, w), batch["intrinsics"][:, 0], batch["ida"][:, 0],
-                   batch["cam2ref"][:, 0])[:, 0]
+    bev = vt.splat(depth, torch.ones(b, n, 1, h, w, device=device), dev["intrinsics"][:, 0], dev["ida"][:, 0],
+                   dev["cam2ref"][:, 0])[:, 0].cpu()  # lifted on ``device``, checked on the CPU
     for i, boxes in enumerate(batch["gt_boxes"]):
         total = bev[i].sum()
         turned = boxes.clone()
@@ -74,13 +75,14 @@ def test_lifted_lidar_depth_lands_in_the_boxes(batch):
         assert total > 1000 and inside > 0.97 and control < 0.5, (float(inside), float(control))
 
 
-def test_temporal_model_trains_and_predicts_on_pipeline_batches(batch):
+def test_temporal_model_trains_and_predicts_on_pipeline_batches(batch, device, to_device):
     torch.manual_seed(0)
     cfg = tiny_cfg(2)
     cfg["view_transformer"].update(dbound=(1.0, 41.0, 1.0), xbound=GRID, ybound=GRID)
     cfg["bbox_head"]["bbox_coder"].update(pc_range=(GRID[0], GRID[0]), voxel_size=(GRID[2], GRID[2]),
                                      post_center_range=(-40.0, -40.0, -10.0, 40.0, 40.0, 10.0))
-    model = MODELS.build(cfg)
+    model = MODELS.build(cfg).to(device)
+    batch = to_device(batch)
     losses = model.loss(batch)
     assert all(torch.isfinite(v) and v > 0 for v in losses.values()), losses
     sum(losses.values()).backward()

@@ -50,13 +50,13 @@ def build(name, **options):
 
 
 @pytest.mark.parametrize("name", SYNTHETIC)
-def test_synthetic_config_trains_on_a_real_batch(name, synthetic_root):
+def test_synthetic_config_trains_on_a_real_batch(name, synthetic_root, device, to_device):
     cfg, model = build(name)
     # Sample 3 of the first train scene: a past keyframe exists, annotated objects move.
     batch = one_sample_batch(cfg, "train_dataloader", synthetic_root, 3)
     assert batch["img"].shape[:3] == (1, 2, 6) and bool(batch["frame_valid"].all())
-    model.train()
-    losses = model.loss(batch)
+    model.to(device).train()
+    losses = model.loss(to_device(batch))
     assert all(torch.isfinite(v) for v in losses.values()), losses
     assert len(batch["gt_boxes"][0]) > 0 and 0 < losses["num_matched"] <= model.max_proposals
     sum(v for k, v in losses.items() if "loss" in k).backward()
@@ -69,11 +69,12 @@ def test_synthetic_config_trains_on_a_real_batch(name, synthetic_root):
 
 
 @pytest.mark.parametrize("name", SYNTHETIC)
-def test_synthetic_config_predicts_on_a_real_batch(name, synthetic_root):
+def test_synthetic_config_predicts_on_a_real_batch(name, synthetic_root, device, to_device):
     cfg, model = build(name, **{SCORE_THRESHOLD[name]: 0.0})
     batch = one_sample_batch(cfg, "test_dataloader", synthetic_root, 0)
     assert batch["img"].shape[:3] == (1, 2, 6)
-    model.eval()
+    model.to(device).eval()
+    batch = to_device(batch)
     with torch.no_grad():
         feats = model.extract_feat(batch)
         proposals = model.proposal_detector.predict(batch, feats)
@@ -85,12 +86,12 @@ def test_synthetic_config_predicts_on_a_real_batch(name, synthetic_root):
     assert torch.equal(out["labels"], proposals[0]["labels"])
 
 
-def test_a_sample_without_proposals_passes_through(synthetic_root):
+def test_a_sample_without_proposals_passes_through(synthetic_root, device, to_device):
     """An empty scene (or an untrained detector) proposes nothing: DORT must return no boxes."""
     cfg = load(SYNTHETIC[0])
     cfg.merge_from_dict({SCORE_THRESHOLD[SYNTHETIC[0]]: 1.1})
-    model = MODELS.build(cfg.model.to_dict()).eval()
-    batch = one_sample_batch(cfg, "test_dataloader", synthetic_root, 0)
+    model = MODELS.build(cfg.model.to_dict()).to(device).eval()
+    batch = to_device(one_sample_batch(cfg, "test_dataloader", synthetic_root, 0))
     with torch.no_grad():
         (out,) = model.predict(batch)
     assert out["boxes"].shape == (0, 9) and out["scores"].shape == (0,)

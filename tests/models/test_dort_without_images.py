@@ -41,30 +41,32 @@ def test_geometry_only_pipeline_gives_the_same_batch_without_images(synthetic_ro
         assert torch.equal(x, y)
 
 
-def test_cached_dort_losses_are_identical_with_and_without_images(synthetic_root, tmp_path):
+def test_cached_dort_losses_are_identical_with_and_without_images(synthetic_root, tmp_path, device, to_device):
     torch.manual_seed(0)
     torch.save({"state_dict": MODELS.build(tiny_cfg(2)).state_dict()}, tmp_path / "det.pth")
     kw = dict(proposal_checkpoint=str(tmp_path / "det.pth"), cache_detector_outputs=True,
               cache_dir=str(tmp_path / "cache"))
     # Noisy ground truth joins the untrained detector's proposals, so that some are matched.
-    model = MODELS.build(dort_cfg(source="both", **kw)).train()
+    model = MODELS.build(dort_cfg(source="both", **kw)).to(device).train()
     full, geometry = dataset(synthetic_root, True), dataset(synthetic_root, False)
     samples = range(4)  # two batches of two
     tokens = [full.infos[i]["token"] for i in samples]
     assert not cache_covers(tmp_path / "cache", tmp_path / "det.pth", tokens)
     with pytest.raises(ValueError, match="not in the detector cache"):
-        model.loss(collate([geometry[0]]))  # nothing cached yet and no images to compute it
+        model.loss(to_device(collate([geometry[0]])))  # nothing cached yet and no images to compute it
 
     with_images, without = [], []
     for i in samples[::2]:  # fills the cache from the image batches
         torch.manual_seed(i)
-        with_images.append(model.loss(collate([full[i], full[i + 1]])))
+        with_images.append(model.loss(to_device(collate([full[i], full[i + 1]]))))
     assert cache_covers(tmp_path / "cache", tmp_path / "det.pth", tokens)
     model.proposal_detector.extract_feat = lambda b: pytest.fail("the detector ran despite the cache")
     for i in samples[::2]:
         torch.manual_seed(i)
-        without.append(model.loss(collate([geometry[i], geometry[i + 1]])))
+        without.append(model.loss(to_device(collate([geometry[i], geometry[i + 1]]))))
     assert sum(float(x["num_matched"]) for x in with_images) > 0  # some proposals were refined
+    # Bit-exact on CUDA too: every local-volume point of this batch is seen by one camera at most,
+    # so the extractor's index_add (atomics on CUDA) adds a single sample to zero, in no order.
     for x, y in zip(with_images, without):
         assert set(x) == set(y)
         for key in x:

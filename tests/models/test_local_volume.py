@@ -14,7 +14,7 @@ D = 40
 C = 3
 
 
-def test_sampling_equals_grid_sample_on_the_materialised_frustum():
+def test_sampling_equals_grid_sample_on_the_materialised_frustum(device):
     g = torch.Generator().manual_seed(0)
     depth = torch.rand(4, D, h, w, generator=g)
     context = torch.rand(4, C, h, w, generator=g)
@@ -22,7 +22,8 @@ def test_sampling_equals_grid_sample_on_the_materialised_frustum():
                           torch.rand(500, generator=g) * (h + 2) - 1.5,
                           torch.rand(500, generator=g) * (D + 2) - 1.5], -1)
     view = torch.randint(0, 4, (500,), generator=g)
-    ours = sample_lifted_frustum(depth, context, view, coords)
+    # Sampled on ``device``; the reference is computed on the CPU.
+    ours = sample_lifted_frustum(depth.to(device), context.to(device), view.to(device), coords.to(device)).cpu()
 
     volume = depth[:, None] * context[:, :, None]                     # (V, C, D, h, w)
     grid = torch.stack([2 * coords[:, 0] / (w - 1) - 1, 2 * coords[:, 1] / (h - 1) - 1,
@@ -42,15 +43,16 @@ def forward_camera(height=1.5):
     return cam2ref, K
 
 
-def make_batch(T, ref2cur=None, dt=0.5):
+def make_batch(T, ref2cur=None, dt=0.5, device="cpu"):
     cam2ref, K = forward_camera()
-    return {
+    batch = {
         "cam2ref": cam2ref.expand(1, T, 1, 4, 4).clone(),
         "ref2cur": torch.eye(4).expand(1, T, 4, 4).clone() if ref2cur is None else ref2cur,
         "intrinsics": K.expand(1, T, 1, 3, 3).clone(),
         "ida": torch.eye(3).expand(1, T, 1, 3, 3).clone(),
         "time_offsets": torch.tensor([[dt * t for t in range(T)]]),
     }
+    return {k: v.to(device) for k, v in batch.items()}
 
 
 def plant(depth, context, t, u_cell, v_cell, depth_m, channel=1):
@@ -60,22 +62,22 @@ def plant(depth, context, t, u_cell, v_cell, depth_m, channel=1):
     context[0, t, 0, channel, v_cell, u_cell] = 1.0
 
 
-def empty_frustum(T):
-    return torch.zeros(1, T, 1, D, h, w), torch.zeros(1, T, 1, C, h, w)
+def empty_frustum(T, device="cpu"):
+    return torch.zeros(1, T, 1, D, h, w, device=device), torch.zeros(1, T, 1, C, h, w, device=device)
 
 
-def box_at(x, y, z, vx=0.0, vy=0.0):
-    return torch.tensor([[x, y, z, 4.0, 2.0, 1.5, 0.0, vx, vy]])
+def box_at(x, y, z, vx=0.0, vy=0.0, device="cpu"):
+    return torch.tensor([[x, y, z, 4.0, 2.0, 1.5, 0.0, vx, vy]], device=device)
 
 
-def test_planted_feature_is_recovered_in_the_right_cell():
+def test_planted_feature_is_recovered_in_the_right_cell(device):
     # Pixel (200, 120) is the principal point: the optical axis, z = 19.5 m -> ref (19.5, 0, 1.5).
     # Its feature cell is u = 200 / 16 - 0.5 = 12, v = 120 / 16 - 0.5 = 7, depth bin 18.
-    depth, context = empty_frustum(1)
+    depth, context = empty_frustum(1, device)
     plant(depth, context, 0, 12, 7, 19.5)
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.5, 1.5), cell_size=1.0)
-    vol, valid = ex(box_at(19.5, 0.0, 1.5), torch.tensor([0]), dict(depth=depth, context=context),
-                    make_batch(1), DBINS, STRIDE)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.5, 1.5), cell_size=1.0).to(device)
+    vol, valid = ex(box_at(19.5, 0.0, 1.5, device=device), torch.tensor([0], device=device),
+                    dict(depth=depth, context=context), make_batch(1, device=device), DBINS, STRIDE)
     assert vol.shape == (1, 1, C, 3, 3, 3) and valid.all()
     cell = vol[0, 0, 1]
     assert cell[1, 1, 1].item() == pytest.approx(1.0, abs=1e-5)
@@ -83,30 +85,32 @@ def test_planted_feature_is_recovered_in_the_right_cell():
     assert vol[0, 0, 0].abs().max() == 0 and vol[0, 0, 2].abs().max() == 0
 
 
-def test_points_seen_by_no_camera_are_zero_and_invalid():
-    depth, context = empty_frustum(1)
+def test_points_seen_by_no_camera_are_zero_and_invalid(device):
+    depth, context = empty_frustum(1, device)
     depth += 1.0 / D
     context += 1.0
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.5, 1.5), cell_size=1.0)
-    behind = box_at(-20.0, 0.0, 1.5)       # behind the only camera
-    vol, valid = ex(behind, torch.tensor([0]), dict(depth=depth, context=context), make_batch(1), DBINS, STRIDE)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.5, 1.5), cell_size=1.0).to(device)
+    behind = box_at(-20.0, 0.0, 1.5, device=device)       # behind the only camera
+    vol, valid = ex(behind, torch.tensor([0], device=device), dict(depth=depth, context=context),
+                    make_batch(1, device=device), DBINS, STRIDE)
     assert not valid.any() and vol.abs().max() == 0
 
 
 @pytest.mark.parametrize("motion", ["pred", "gt", "static"])
-def test_past_volume_follows_object_and_ego_motion(motion):
+def test_past_volume_follows_object_and_ego_motion(motion, device):
     # The object moves at 4 m/s along +x; the ego moved 3 m along +x between the frames.
     # Now (frame 0) the object is at (19.5, 0, 1.5); 0.5 s earlier it was at (17.5, 0, 1.5) in the
     # current reference, which is (20.5, 0, 1.5) in the past frame's own reference (bin 19).
     ref2cur = torch.eye(4).expand(1, 2, 4, 4).clone()
     ref2cur[0, 1, 0, 3] = -3.0
-    depth, context = empty_frustum(2)
+    depth, context = empty_frustum(2, device)
     plant(depth, context, 0, 12, 7, 19.5)
     plant(depth, context, 1, 12, 7, 20.5)
-    ex = LocalVolumeRoIExtractor(xy_range=(-2.5, 2.5), z_range=(-0.5, 0.5), cell_size=1.0, motion=motion)
-    box = box_at(19.5, 0.0, 1.5, vx=4.0 if motion == "pred" else 0.0)
-    vol, _ = ex(box, torch.tensor([0]), dict(depth=depth, context=context), make_batch(2, ref2cur), DBINS,
-                STRIDE, gt_velocity=torch.tensor([[4.0, 0.0]]))
+    ex = LocalVolumeRoIExtractor(xy_range=(-2.5, 2.5), z_range=(-0.5, 0.5), cell_size=1.0, motion=motion).to(device)
+    box = box_at(19.5, 0.0, 1.5, vx=4.0 if motion == "pred" else 0.0, device=device)
+    vol, _ = ex(box, torch.tensor([0], device=device), dict(depth=depth, context=context),
+                make_batch(2, ref2cur, device=device), DBINS, STRIDE,
+                gt_velocity=torch.tensor([[4.0, 0.0]], device=device))
     current, past = vol[0, 0, 1, 0], vol[0, 1, 1, 0]          # (Y, X) slices of channel 1
     assert current[2, 2].item() == pytest.approx(1.0, abs=1e-5)
     if motion == "static":
@@ -119,39 +123,39 @@ def test_past_volume_follows_object_and_ego_motion(motion):
         assert past.argmax() == current.argmax() == 12
 
 
-def test_yaw_aligned_grid_rotates_offsets():
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="yaw")
-    box = box_at(10.0, 5.0, 1.0)
+def test_yaw_aligned_grid_rotates_offsets(device):
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="yaw").to(device)
+    box = box_at(10.0, 5.0, 1.0, device=device)
     box[0, 6] = math.pi / 2
-    pts = ex.grid_points(box).view(3, 3, 3)  # (Y, X, 3) with a single z layer
+    pts = ex.grid_points(box).view(3, 3, 3).cpu()  # (Y, X, 3) with a single z layer
     # Offset +1 along the grid's x axis becomes +1 along the reference y axis.
     assert torch.allclose(pts[1, 2], torch.tensor([10.0, 6.0, 1.0]), atol=1e-6)
 
 
-def test_gradients_reach_depth_and_context():
-    depth = torch.rand(1, 2, 1, D, h, w, requires_grad=True)
-    context = torch.rand(1, 2, 1, C, h, w, requires_grad=True)
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.5, 1.5), cell_size=1.0)
-    vol, _ = ex(box_at(19.5, 0.0, 1.5, vx=2.0), torch.tensor([0]), dict(depth=depth, context=context),
-                make_batch(2), DBINS, STRIDE)
+def test_gradients_reach_depth_and_context(device):
+    depth = torch.rand(1, 2, 1, D, h, w).to(device).requires_grad_()
+    context = torch.rand(1, 2, 1, C, h, w).to(device).requires_grad_()
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-1.5, 1.5), cell_size=1.0).to(device)
+    vol, _ = ex(box_at(19.5, 0.0, 1.5, vx=2.0, device=device), torch.tensor([0], device=device),
+                dict(depth=depth, context=context), make_batch(2, device=device), DBINS, STRIDE)
     vol.sum().backward()
     assert depth.grad.abs().sum() > 0 and context.grad.abs().sum() > 0
     assert context.grad[0, 1].abs().sum() > 0  # the past frame too
 
 
-def test_exact_cells_keep_the_cell_size_and_centre_a_cell_on_the_box():
-    fit = LocalVolumeRoIExtractor()  # the paper's ranges: 10 m / 0.8 m is not an integer
-    exact = LocalVolumeRoIExtractor(cells="exact")
+def test_exact_cells_keep_the_cell_size_and_centre_a_cell_on_the_box(device):
+    fit = LocalVolumeRoIExtractor().to(device)  # the paper's ranges: 10 m / 0.8 m is not an integer
+    exact = LocalVolumeRoIExtractor(cells="exact").to(device)
     assert fit.grid_shape == (8, 12, 12) and exact.grid_shape == (8, 13, 13)
-    xs = exact.offsets.view(8, 13, 13, 3)[0, 0, :, 0]
+    xs = exact.offsets.view(8, 13, 13, 3)[0, 0, :, 0].cpu()
     assert torch.allclose(xs[1:] - xs[:-1], torch.full((12,), 0.8), atol=1e-6)
     assert xs[6].item() == pytest.approx(0.0, abs=1e-6)  # a cell centred on the box centre
-    zs = exact.offsets.view(8, 13, 13, 3)[:, 0, 0, 2]
+    zs = exact.offsets.view(8, 13, 13, 3)[:, 0, 0, 2].cpu()
     # 8 cells of 0.8 m centred on the middle (1.0 m) of [-2, 4]: -1.8 ... 3.8
     assert torch.allclose(zs, 1.0 + 0.8 * (torch.arange(8.0) - 3.5), atol=1e-6)
 
 
-def test_camera_axes_turn_the_grid_to_the_camera_that_sees_the_box():
+def test_camera_axes_turn_the_grid_to_the_camera_that_sees_the_box(device):
     # Two cameras at the origin looking along +x and along +y (OpenCV axes: z forward).
     def cam(yaw):
         c, s = math.cos(yaw), math.sin(yaw)
@@ -159,10 +163,10 @@ def test_camera_axes_turn_the_grid_to_the_camera_that_sees_the_box():
         t = torch.eye(4)
         t[:3, 0], t[:3, 1], t[:3, 2] = -left, torch.tensor([0.0, 0.0, -1.0]), forward  # x right, y down
         return t
-    cams = torch.stack([cam(0.0), cam(math.pi / 2)])[None]                  # (1, N=2, 4, 4)
-    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="camera")
-    ahead, left = box_at(10.0, 1.0, 1.0), box_at(1.0, 10.0, 1.0)
-    pts = ex.grid_points(torch.cat([ahead, left]), cams.expand(2, -1, -1, -1)).view(2, 3, 3, 3)
+    cams = torch.stack([cam(0.0), cam(math.pi / 2)])[None].to(device)      # (1, N=2, 4, 4)
+    ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="camera").to(device)
+    ahead, left = box_at(10.0, 1.0, 1.0, device=device), box_at(1.0, 10.0, 1.0, device=device)
+    pts = ex.grid_points(torch.cat([ahead, left]), cams.expand(2, -1, -1, -1)).view(2, 3, 3, 3).cpu()
     # The box ahead is seen best by the +x camera: the grid's x offset stays along reference x.
     assert torch.allclose(pts[0, 1, 2], torch.tensor([11.0, 1.0, 1.0]), atol=1e-5)
     # The box on the left by the +y camera: the grid's x offset (its depth axis) points along +y.

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 import dort_plugin.models  # noqa: F401  (registers the detector)
+from dort_plugin.engine.runner import move_to_device
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.boxes import transform_boxes
 
@@ -46,8 +47,9 @@ def batch_of(boxes_list, tokens, cam2ref=None, bda=None):
 
 
 def run(model, boxes, token="tok", **kw):
-    (out,) = model.predict(batch_of([boxes], [token], **kw))
-    return out
+    """One sample's proposals, predicted on the model's device, back on the CPU (like the inputs)."""
+    (out,) = model.predict(move_to_device(batch_of([boxes], [token], **kw), model.dummy.device))
+    return {k: v.cpu() for k, v in out.items()}
 
 
 def matched(out, gt):
@@ -56,9 +58,9 @@ def matched(out, gt):
     return out["boxes"][real], gt[idx[real]]
 
 
-def test_no_noise_reproduces_ground_truth():
+def test_no_noise_reproduces_ground_truth(device):
     gt = many_boxes(50)
-    out = run(build(), gt)
+    out = run(build().to(device), gt)
     pred, ref = matched(out, gt)
     assert len(pred) == 50 and torch.allclose(pred, ref)
     assert torch.allclose(out["scores"], torch.full((50,), 0.95))
@@ -67,9 +69,9 @@ def test_no_noise_reproduces_ground_truth():
 
 @pytest.mark.parametrize("name,std", [("center_std", 0.4), ("size_std", 0.1), ("yaw_std", 0.2),
                                       ("velocity_std", 0.5)])
-def test_noise_statistics_match_the_config(name, std):
+def test_noise_statistics_match_the_config(name, std, device):
     gt = many_boxes()
-    pred, ref = matched(run(build(**{name: std}), gt), gt)
+    pred, ref = matched(run(build(**{name: std}).to(device), gt), gt)
     if name == "center_std":
         err = pred[:, :2] - ref[:, :2]
         assert torch.allclose(pred[:, 2:], ref[:, 2:])
@@ -86,9 +88,9 @@ def test_noise_statistics_match_the_config(name, std):
     assert err.std().item() == pytest.approx(std, rel=0.06)
 
 
-def test_depth_noise_lies_along_the_nearest_camera_ray():
+def test_depth_noise_lies_along_the_nearest_camera_ray(device):
     gt = many_boxes()
-    model = build(depth_std=0.5, depth_rel_std=0.02)
+    model = build(depth_std=0.5, depth_rel_std=0.02).to(device)
     pred, ref = matched(run(model, gt), gt)
     cams = cam_centres_cam2ref()[0, 0, :, :3, 3]
     rel = ref[:, None, :3] - cams[None]
@@ -103,10 +105,10 @@ def test_depth_noise_lies_along_the_nearest_camera_ray():
     assert torch.allclose(pred[:, 3:], ref[:, 3:])
 
 
-def test_drop_and_false_rates():
+def test_drop_and_false_rates(device):
     gt = many_boxes(2000)
     model = build(drop_rate=0.2, false_rate=0.3, false_range=(-40.0, -30.0, 40.0, 30.0),
-                  false_score_range=(0.1, 0.2))
+                  false_score_range=(0.1, 0.2)).to(device)
     kept = false = 0
     for k in range(5):
         out = run(model, gt, token=f"t{k}")
@@ -126,9 +128,9 @@ def test_drop_and_false_rates():
     assert abs(false - 0.3 * n) < 4 * math.sqrt(0.3 * n)
 
 
-def test_scores_are_higher_for_less_perturbed_boxes():
+def test_scores_are_higher_for_less_perturbed_boxes(device):
     gt = many_boxes()
-    model = build(center_std=0.5, yaw_std=0.2)
+    model = build(center_std=0.5, yaw_std=0.2).to(device)
     out = run(model, gt)
     pred, ref = matched(out, gt)
     z2 = (((pred[:, :2] - ref[:, :2]) / 0.5) ** 2).sum(1)
@@ -137,39 +139,39 @@ def test_scores_are_higher_for_less_perturbed_boxes():
     assert (out["scores"][:-1] >= out["scores"][1:]).all()
 
 
-def test_seeded_per_sample_token():
+def test_seeded_per_sample_token(device, to_device):
     gt = many_boxes(100)
     model = build(center_std=0.3, depth_std=1.0, size_std=0.1, yaw_std=0.1, velocity_std=0.2,
-                  drop_rate=0.1, false_rate=0.2)
+                  drop_rate=0.1, false_rate=0.2).to(device)
     a = run(model, gt, token="abc")
     b = run(build(center_std=0.3, depth_std=1.0, size_std=0.1, yaw_std=0.1, velocity_std=0.2,
-                  drop_rate=0.1, false_rate=0.2), gt, token="abc")
+                  drop_rate=0.1, false_rate=0.2).to(device), gt, token="abc")
     c = run(model, gt, token="abd")
     assert torch.equal(a["boxes"], b["boxes"]) and torch.equal(a["scores"], b["scores"])
     assert not torch.equal(a["boxes"][:10], c["boxes"][:10])
     # The same sample gets the same proposals wherever it sits in a batch.
-    (_, second) = model.predict(batch_of([many_boxes(30, seed=5), gt], ["other", "abc"]))
-    assert torch.equal(second["boxes"], a["boxes"])
-    other_seed = MODELS.build(dict(type="NoisyGTProposals", seed=1, center_std=0.3))
+    (_, second) = model.predict(to_device(batch_of([many_boxes(30, seed=5), gt], ["other", "abc"])))
+    assert torch.equal(second["boxes"].cpu(), a["boxes"])
+    other_seed = MODELS.build(dict(type="NoisyGTProposals", seed=1, center_std=0.3)).to(device)
     assert not torch.equal(run(other_seed, gt, token="abc")["boxes"][:5], a["boxes"][:5])
 
 
-def test_bda_is_undone_and_nan_velocity_becomes_finite():
+def test_bda_is_undone_and_nan_velocity_becomes_finite(device):
     gt = many_boxes(20)
     gt[3, 8] = float("nan")
     bda = torch.eye(4)
     bda[:2, :2] = torch.tensor([[0.0, -1.0], [1.0, 0.0]])  # 90 degrees
     aug = transform_boxes(gt, bda)
-    out = run(build(), aug, bda=bda, cam2ref=bda @ cam_centres_cam2ref())
+    out = run(build().to(device), aug, bda=bda, cam2ref=bda @ cam_centres_cam2ref())
     pred, ref = matched(out, gt)
     ok = torch.isfinite(ref).all(dim=1)
     assert torch.allclose(pred[ok], ref[ok], atol=1e-5)
     assert torch.isfinite(out["boxes"]).all()
 
 
-def test_missing_annotations_and_dummy_loss():
-    model = MODELS.build(dict(type="NoisyGTProposals"))
-    batch = batch_of([many_boxes(3)], ["tok9"])
+def test_missing_annotations_and_dummy_loss(device, to_device):
+    model = MODELS.build(dict(type="NoisyGTProposals")).to(device)
+    batch = to_device(batch_of([many_boxes(3)], ["tok9"]))
     del batch["gt_boxes"]
     with pytest.raises(KeyError, match="gt_boxes.*tok9.*LoadAnnotations3D"):
         model.predict(batch)
@@ -221,7 +223,7 @@ def test_the_custom_detector_page_runs_as_written(tmp_path, monkeypatch):
     assert torch.allclose(out["scores"], torch.full((10,), 0.9))
 
 
-def test_shipped_config_through_the_pipeline_and_metric(synthetic_root):
+def test_shipped_config_through_the_pipeline_and_metric(synthetic_root, device, to_device):
     """The config's test pipeline feeds the detector; without noise it scores a perfect mAP."""
     from pathlib import Path
 
@@ -240,12 +242,12 @@ def test_shipped_config_through_the_pipeline_and_metric(synthetic_root):
     def evaluate(model):
         preds = []
         for batch in batches:
-            for out, meta in zip(model(batch, mode="predict"), batch["metas"]):
-                preds.append(dict(sample_token=meta["sample_token"], boxes=out["boxes"],
-                                  scores=out["scores"], labels=out["labels"]))
+            for out, meta in zip(model(to_device(batch), mode="predict"), batch["metas"]):
+                preds.append(dict(sample_token=meta["sample_token"], boxes=out["boxes"].cpu(),
+                                  scores=out["scores"].cpu(), labels=out["labels"].cpu()))
         return METRICS.build(dict(type="NuScenesMetric")).evaluate(preds, dataset)
 
-    exact = evaluate(MODELS.build(dict(cfg.model, **ZERO)))
+    exact = evaluate(MODELS.build(dict(cfg.model, **ZERO)).to(device))
     assert exact["mAP"] == pytest.approx(1.0) and exact["mATE"] < 1e-3 and exact["mAOE"] < 1e-3
-    noisy = evaluate(MODELS.build(dict(cfg.model)))
+    noisy = evaluate(MODELS.build(dict(cfg.model)).to(device))
     assert noisy["mAP"] < 0.9 and 0.2 < noisy["mATE"] < 2.0

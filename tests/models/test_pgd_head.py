@@ -34,13 +34,13 @@ def camera_rig(num_cams=6):
     return K.expand(num_cams, 3, 3), ida.expand(num_cams, 3, 3), torch.stack(cam2ref)
 
 
-def rig():
-    """Network intrinsics ``ida @ K`` (6, 3, 3) and cam2ref (6, 4, 4) of ``camera_rig``."""
+def rig(device="cpu"):
+    """Network intrinsics ``ida @ K`` (6, 3, 3) and cam2ref (6, 4, 4) of ``camera_rig``, on ``device``."""
     K, ida, cam2ref = camera_rig()
-    return ida @ K, cam2ref
+    return (ida @ K).to(device), cam2ref.to(device)
 
 
-def scene_boxes():
+def scene_boxes(device="cpu"):
     """Five separated boxes around the ego (reference frame), some moving, one with NaN velocity."""
     return torch.tensor([
         [12.0, 0.5, 0.8, 4.2, 1.9, 1.6, 0.3, 5.0, 0.5],
@@ -48,7 +48,7 @@ def scene_boxes():
         [4.0, 9.0, 0.9, 0.7, 0.7, 1.8, -1.2, 1.0, -0.8],
         [-6.0, -8.0, 0.5, 0.5, 0.5, 0.9, -2.8, 0.0, float("nan")],
         [20.0, -14.0, 1.2, 2.2, 0.8, 1.5, 1.9, -3.0, 2.0],
-    ])
+    ], device=device)
 
 
 def make_head(**kwargs):
@@ -59,7 +59,7 @@ def make_head(**kwargs):
     return MODELS.build(cfg)
 
 
-def test_coder_round_trip_random_boxes():
+def test_coder_round_trip_random_boxes(device):
     torch.manual_seed(0)
     coder = TASK_UTILS.build(dict(type="PGDBBoxCoder"))
     cam_k, cam2ref = rig()
@@ -75,22 +75,24 @@ def test_coder_round_trip_random_boxes():
     strides = torch.full((P,), 16.0)
     # Every other location sees a horizontally flipped image (u -> W - u).
     k = torch.where((torch.arange(P) % 2 == 0)[:, None, None], FLIP @ cam_k[cam], cam_k[cam])
-    t = coder.encode(boxes, points, strides, k, cam2ref[cam])
-    assert t["depth"] == pytest.approx(p_cam[:, 2], abs=1e-4)
-    out = coder.decode(t["offset"], t["depth"], t["log_size"], t["yaw"], t["dir"], t["velo"],
-                       points, strides, k, cam2ref[cam])
+    # Drawn on the CPU (the same boxes on every device), coded on ``device``, compared on the CPU.
+    on = [x.to(device) for x in (boxes, points, strides, k, cam2ref[cam])]
+    t = coder.encode(*on)
+    assert t["depth"].cpu() == pytest.approx(p_cam[:, 2], abs=1e-4)
+    out = coder.decode(t["offset"], t["depth"], t["log_size"], t["yaw"], t["dir"], t["velo"], *on[1:]).cpu()
     assert torch.allclose(out[:, :6], boxes[:, :6], atol=1e-3)
     yaw_err = torch.remainder(out[:, 6] - boxes[:, 6] + math.pi, 2 * math.pi) - math.pi
     assert yaw_err.abs().max() < 1e-4
     assert torch.allclose(out[:, 7:], boxes[:, 7:], atol=1e-4)
 
 
-def test_coder_hand_computed_front_camera():
+def test_coder_hand_computed_front_camera(device):
     """A box on the front camera's optical axis 10 m ahead projects to the principal point."""
     coder = TASK_UTILS.build(dict(type="PGDBBoxCoder", dir_offset=math.pi / 4))
-    cam_k, cam2ref = rig()
-    box = torch.tensor([[11.0, 0.0, 1.5, 4.0, 2.0, 1.5, math.pi / 2, 3.0, 0.0]])
-    t = coder.encode(box, torch.tensor([[68.0, 40.0]]), torch.tensor([16.0]), cam_k[:1], cam2ref[:1])
+    cam_k, cam2ref = rig(device)
+    box = torch.tensor([[11.0, 0.0, 1.5, 4.0, 2.0, 1.5, math.pi / 2, 3.0, 0.0]], device=device)
+    t = coder.encode(box, torch.tensor([[68.0, 40.0]], device=device), torch.tensor([16.0], device=device),
+                     cam_k[:1], cam2ref[:1])
     # Principal point (76, 46); location (68, 40); stride 16.
     assert t["offset"][0].tolist() == pytest.approx([0.5, 0.375])
     assert t["depth"].item() == pytest.approx(10.0)
@@ -99,22 +101,24 @@ def test_coder_hand_computed_front_camera():
     assert t["velo"][0].tolist() == pytest.approx([3.0, 0.0])
     assert t["log_size"][0].tolist() == pytest.approx([math.log(4), math.log(2), math.log(1.5)])
     # Seen from the left camera (yaw 60 deg), azimuth is measured from that camera's centre.
-    box_left = torch.tensor([[0.5, 10.0 * math.sqrt(3) / 2 + 0.866, 1.5, 4.0, 2.0, 1.5, 0.0, 0.0, 2.0]])
-    t = coder.encode(box_left, torch.zeros(1, 2), torch.ones(1), cam_k[1:2], cam2ref[1:2])
+    box_left = torch.tensor([[0.5, 10.0 * math.sqrt(3) / 2 + 0.866, 1.5, 4.0, 2.0, 1.5, 0.0, 0.0, 2.0]],
+                            device=device)
+    t = coder.encode(box_left, torch.zeros(1, 2, device=device), torch.ones(1, device=device), cam_k[1:2],
+                     cam2ref[1:2])
     az = math.atan2(box_left[0, 1].item() - 0.866, box_left[0, 0].item() - 0.5)
     assert t["yaw"].item() == pytest.approx(-az, abs=1e-5)
     assert t["velo"][0].tolist() == pytest.approx([2.0 * math.sin(az), 2.0 * math.cos(az)], abs=1e-5)
 
 
-def test_flipped_image_targets_equal_those_of_the_mirrored_scene():
+def test_flipped_image_targets_equal_those_of_the_mirrored_scene(device):
     """What a flipped front camera sees of a box is what the unflipped camera sees of the box
     mirrored about the camera's vertical plane (y -> -y here): same angle, velocity and depth."""
     coder = TASK_UTILS.build(dict(type="PGDBBoxCoder"))
-    cam_k, cam2ref = rig()
-    box = torch.tensor([[15.0, 3.0, 1.0, 4.0, 2.0, 1.5, 0.7, 4.0, 1.5]])
-    mirrored = box * torch.tensor([1.0, -1, 1, 1, 1, 1, -1, 1, -1])
-    pt, st = torch.tensor([[50.0, 40.0]]), torch.tensor([16.0])
-    a = coder.encode(box, pt, st, FLIP @ cam_k[:1], cam2ref[:1])
+    cam_k, cam2ref = rig(device)
+    box = torch.tensor([[15.0, 3.0, 1.0, 4.0, 2.0, 1.5, 0.7, 4.0, 1.5]], device=device)
+    mirrored = box * torch.tensor([1.0, -1, 1, 1, 1, 1, -1, 1, -1], device=device)
+    pt, st = torch.tensor([[50.0, 40.0]], device=device), torch.tensor([16.0], device=device)
+    a = coder.encode(box, pt, st, FLIP.to(device) @ cam_k[:1], cam2ref[:1])
     b = coder.encode(mirrored, pt, st, cam_k[:1], cam2ref[:1])
     for key in ["yaw", "velo", "depth", "log_size"]:
         assert torch.allclose(a[key], b[key], atol=1e-5), key
@@ -125,65 +129,66 @@ def test_flipped_image_targets_equal_those_of_the_mirrored_scene():
     assert (pt[0, 0] + 16 * a["offset"][0, 0]).item() == pytest.approx(IMG_W - u_plain.item(), abs=1e-3)
 
 
-def test_prob_depth_and_direction_bins():
+def test_prob_depth_and_direction_bins(device):
     coder = TASK_UTILS.build(dict(type="PGDBBoxCoder", depth_bins=(2.0, 12.0, 2.0)))
     assert coder.num_depth_bins == 5
-    assert coder.bin_depths(torch.zeros(1)).tolist() == pytest.approx([3, 5, 7, 9, 11])
-    logits = torch.full((2, 5), -1e4)
+    assert coder.bin_depths(torch.zeros(1, device=device)).tolist() == pytest.approx([3, 5, 7, 9, 11])
+    logits = torch.full((2, 5), -1e4, device=device)
     logits[0, 2] = 0.0
     logits[1, 0] = logits[1, 1] = 0.0
     assert coder.prob_depth(logits).tolist() == pytest.approx([7.0, 4.0])
-    alpha = torch.linspace(-math.pi, math.pi - 1e-3, 50)
+    alpha = torch.linspace(-math.pi, math.pi - 1e-3, 50, device=device)
     dirs = coder.dir_target(alpha)
     assert set(dirs.tolist()) == {0, 1}
-    back = coder.decode_yaw(alpha + math.pi * (torch.arange(50) % 2), dirs)   # regression is mod pi
+    back = coder.decode_yaw(alpha + math.pi * (torch.arange(50, device=device) % 2), dirs)   # regression is mod pi
     err = torch.remainder(back - alpha + math.pi, 2 * math.pi) - math.pi
     assert err.abs().max() < 1e-5
     with pytest.raises(ValueError, match="depth_bins"):
         TASK_UTILS.build(dict(type="PGDBBoxCoder", depth_bins=(10.0, 5.0, 1.0)))
 
 
-def _feats(batch=1, cams=6, channels=32):
-    return [torch.randn(batch * cams, channels, IMG_H // 16, IMG_W // 16)]
+def _feats(batch=1, cams=6, channels=32, device="cpu"):
+    """Random feature maps, drawn on the CPU (the same on every device) and moved to ``device``."""
+    return [torch.randn(batch * cams, channels, IMG_H // 16, IMG_W // 16).to(device)]
 
 
 def _targets(head, boxes, cam_k, cam2ref):
-    feats = _feats()
+    feats = _feats(device=boxes.device)
     points, strides, ranges = head.points(feats)
-    labels = torch.arange(len(boxes)) % 10
+    labels = torch.arange(len(boxes), device=boxes.device) % 10
     out = head.get_targets(points, strides, ranges, [boxes], [labels], cam_k[None], cam2ref[None], (IMG_H, IMG_W))
     return points, strides, labels, out
 
 
-def test_points_follow_the_cell_centre_convention():
-    head = make_head()
-    points, strides, ranges = head.points(_feats())
+def test_points_follow_the_cell_centre_convention(device):
+    head = make_head().to(device)
+    points, strides, ranges = head.points(_feats(device=device))
     assert points.shape == (60, 2)
     assert points[0].tolist() == [8.0, 8.0] and points[11].tolist() == [24.0, 24.0]
     assert strides.unique().tolist() == [16.0]
 
 
-def test_assignment_hand_computed():
+def test_assignment_hand_computed(device):
     """A 4 m cube straight ahead of the front camera at 10 m: its centre projects to (76, 46)."""
-    head = make_head()
-    cam_k, cam2ref = rig()
-    box = torch.tensor([[11.0, 0.0, 1.5, 4.0, 4.0, 4.0, 0.0, 0.0, 0.0]])
+    head = make_head().to(device)
+    cam_k, cam2ref = rig(device)
+    box = torch.tensor([[11.0, 0.0, 1.5, 4.0, 4.0, 4.0, 0.0, 0.0, 0.0]], device=device)
     points, strides, _, (labels, assigned, centerness) = _targets(head, box, cam_k, cam2ref)
     pos = (labels[0, 0] < 10).nonzero()[:, 0]
     # Front face at 8 m, +-2 m: the 2D extent is 76 +- 20 by 46 +- 20 px; cell centres are at
     # 8 + 16 k, so u in {72, 88} and v in {40, 56}, all within 1.5 * 16 px of the centre.
     assert sorted(map(tuple, points[pos].tolist())) == [(72, 40), (72, 56), (88, 40), (88, 56)]
-    dist = ((points[pos] - torch.tensor([76.0, 46.0])) ** 2).sum(1).sqrt()
-    assert centerness[0, 0, pos] == pytest.approx(torch.exp(-2.5 * dist / (math.sqrt(2) * 24)))
+    dist = ((points[pos] - torch.tensor([76.0, 46.0], device=device)) ** 2).sum(1).sqrt()
+    assert centerness[0, 0, pos].cpu() == pytest.approx(torch.exp(-2.5 * dist / (math.sqrt(2) * 24)).cpu())
     assert (labels[0, 3] == 10).all()  # the back camera does not see it
     assert torch.equal(assigned[0, 0, pos], box.expand(len(pos), 9))
 
 
-def test_head_targets_decode_to_ground_truth():
+def test_head_targets_decode_to_ground_truth(device):
     """The head's own regression targets decode back to the assigned GT boxes, in every camera."""
-    head = make_head()
-    cam_k, cam2ref = rig()
-    boxes = scene_boxes()
+    head = make_head().to(device)
+    cam_k, cam2ref = rig(device)
+    boxes = scene_boxes(device)
     points, strides, labels, (lab, assigned, _) = _targets(head, boxes, cam_k, cam2ref)
     lab, assigned = lab[0], assigned[0]
     cams, locs = (lab < 10).nonzero(as_tuple=True)
@@ -204,16 +209,17 @@ def test_head_targets_decode_to_ground_truth():
 
 def _oracle_outputs(head, boxes, labels, cam_k, cam2ref):
     """Raw head outputs that encode exactly the targets of ``boxes`` (fusion weight 1)."""
-    feats = _feats()
+    feats = _feats(device=boxes.device)
     points, strides, ranges = head.points(feats)
     lab, assigned, _ = head.get_targets(points, strides, ranges, [boxes], [labels], cam_k[None],
                                         cam2ref[None], (IMG_H, IMG_W))
     lab, assigned = lab[0], assigned[0]
     N, P = lab.shape
-    outs = dict(cls=torch.full((N, P, 10), -10.0), offset=torch.zeros(N, P, 2), depth=torch.zeros(N, P, 1),
-                depth_cls=torch.zeros(N, P, head.bbox_coder.num_depth_bins), log_size=torch.zeros(N, P, 3),
-                yaw=torch.zeros(N, P, 1), dir=torch.zeros(N, P, 2), velo=torch.zeros(N, P, 2),
-                centerness=torch.full((N, P, 1), 10.0))
+    dev = dict(device=boxes.device)
+    outs = dict(cls=torch.full((N, P, 10), -10.0, **dev), offset=torch.zeros(N, P, 2, **dev),
+                depth=torch.zeros(N, P, 1, **dev), depth_cls=torch.zeros(N, P, head.bbox_coder.num_depth_bins, **dev),
+                log_size=torch.zeros(N, P, 3, **dev), yaw=torch.zeros(N, P, 1, **dev), dir=torch.zeros(N, P, 2, **dev),
+                velo=torch.zeros(N, P, 2, **dev), centerness=torch.full((N, P, 1), 10.0, **dev))
     cams, locs = (lab < 10).nonzero(as_tuple=True)
     t = head.bbox_coder.encode(assigned[cams, locs], points[locs], strides[locs], cam_k[cams], cam2ref[cams])
     outs["cls"][cams, locs, lab[cams, locs]] = 10.0
@@ -230,20 +236,20 @@ def _oracle_outputs(head, boxes, labels, cam_k, cam2ref):
 
 
 @pytest.mark.parametrize("with_bda,flip", [(False, False), (True, False), (False, True)])
-def test_oracle_outputs_predict_ground_truth_once(with_bda, flip):
+def test_oracle_outputs_predict_ground_truth_once(with_bda, flip, device):
     """Decoding perfect outputs gives each GT box exactly once (NMS merges locations and cameras),
     in the frame of ``cam2ref`` (bda applied; ``undo_bda``, what ``BaseDetector.predict`` calls,
     brings them back to the reference frame), for flipped images too."""
-    head = make_head()
-    cam_k, cam2ref = rig()
+    head = make_head().to(device)
+    cam_k, cam2ref = rig(device)
     if flip:
-        cam_k = FLIP @ cam_k
-    boxes = torch.nan_to_num(scene_boxes())
-    labels = torch.tensor([0, 3, 8, 9, 1])
-    bda = torch.eye(4)
+        cam_k = FLIP.to(device) @ cam_k
+    boxes = torch.nan_to_num(scene_boxes(device))
+    labels = torch.tensor([0, 3, 8, 9, 1], device=device)
+    bda = torch.eye(4, device=device)
     if with_bda:
         a = 0.4
-        bda[:2, :2] = torch.tensor([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        bda[:2, :2] = torch.tensor([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]], device=device)
         bda[1] *= -1  # with a flip
     aug_boxes = transform_boxes(boxes, bda)
     outs = _oracle_outputs(head, aug_boxes, labels, cam_k, bda @ cam2ref)
@@ -262,32 +268,34 @@ def test_oracle_outputs_predict_ground_truth_once(with_bda, flip):
     assert (res["scores"] > 0.99).all()
 
 
-def test_loss_is_small_for_oracle_outputs_and_finite_for_random():
-    head = make_head()
-    cam_k, cam2ref = rig()
-    boxes = scene_boxes()
-    labels = torch.arange(5)
+def test_loss_is_small_for_oracle_outputs_and_finite_for_random(device):
+    head = make_head().to(device)
+    cam_k, cam2ref = rig(device)
+    boxes = scene_boxes(device)
+    labels = torch.arange(5, device=device)
     outs = _oracle_outputs(head, boxes, labels, cam_k, cam2ref)
     losses = head.loss_by_outputs(outs, cam_k[None], cam2ref[None], (IMG_H, IMG_W), [boxes], [labels])
     assert losses["num_pos"].item() > 0
     for key in ["loss_offset", "loss_depth", "loss_fused_depth", "loss_log_size", "loss_yaw", "loss_velo"]:
         assert losses[key].item() < 1e-6, key
     assert losses["loss_cls"].item() < 1e-3 and losses["loss_dir"].item() < 1e-3
-    random = make_head().loss(_feats(), cam_k[None], cam2ref[None], (IMG_H, IMG_W), [boxes], [labels])
+    random = make_head().to(device).loss(_feats(device=device), cam_k[None], cam2ref[None], (IMG_H, IMG_W),
+                                         [boxes], [labels])
     assert all(torch.isfinite(v) for v in random.values())
     assert random["loss_offset"].item() > 1e-3
-    empty = make_head().loss(_feats(), cam_k[None], cam2ref[None], (IMG_H, IMG_W),
-                             [torch.zeros(0, 9)], [torch.zeros(0, dtype=torch.long)])
+    empty = make_head().to(device).loss(_feats(device=device), cam_k[None], cam2ref[None], (IMG_H, IMG_W),
+                                        [torch.zeros(0, 9, device=device)],
+                                        [torch.zeros(0, dtype=torch.long, device=device)])
     assert empty["num_pos"].item() == 0 and all(torch.isfinite(v) for v in empty.values())
 
 
-def test_nms_bev_is_class_aware():
+def test_nms_bev_is_class_aware(device):
     boxes = torch.tensor([[0.0, 0, 0, 4, 2, 1.5, 0, 0, 0],
                           [0.2, 0, 0, 4, 2, 1.5, 0, 0, 0],      # overlaps box 0 (IoU 0.9)
                           [0.2, 0, 0, 4, 2, 1.5, 0, 0, 0],      # same, other class
-                          [10.0, 0, 0, 4, 2, 1.5, 0, 0, 0]])
-    scores = torch.tensor([0.5, 0.9, 0.8, 0.1])
-    labels = torch.tensor([0, 0, 1, 0])
+                          [10.0, 0, 0, 4, 2, 1.5, 0, 0, 0]], device=device)
+    scores = torch.tensor([0.5, 0.9, 0.8, 0.1], device=device)
+    labels = torch.tensor([0, 0, 1, 0], device=device)
     assert nms_bev(boxes, scores, labels, 0.5).tolist() == [1, 2, 3]
     assert nms_bev(boxes, scores, labels, 0.95).tolist() == [1, 2, 0, 3]
 
@@ -301,31 +309,34 @@ def test_config_errors_are_clear():
         make_head().points(_feats() * 2)
 
 
-def test_two_levels_split_boxes_by_regress_range():
+def test_two_levels_split_boxes_by_regress_range(device):
     """With strides (8, 16), a near 4 m cube (2D extent +-20 px) goes to the coarse level and a
     small far box to the fine one."""
-    head = make_head(strides=(8, 16), regress_ranges=((-1.0, 12.0), (12.0, 1e8)))
-    cam_k, cam2ref = rig()
+    head = make_head(strides=(8, 16), regress_ranges=((-1.0, 12.0), (12.0, 1e8))).to(device)
+    cam_k, cam2ref = rig(device)
     boxes = torch.tensor([[11.0, 0.0, 1.5, 4.0, 4.0, 4.0, 0.0, 0.0, 0.0],
-                          [31.0, 6.0, 1.5, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]])
-    feats = [torch.randn(6, 32, IMG_H // 8, IMG_W // 8), torch.randn(6, 32, IMG_H // 16, IMG_W // 16)]
+                          [31.0, 6.0, 1.5, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]], device=device)
+    feats = [torch.randn(6, 32, IMG_H // 8, IMG_W // 8).to(device),
+             torch.randn(6, 32, IMG_H // 16, IMG_W // 16).to(device)]
     points, strides, ranges = head.points(feats)
     assert points.shape[0] == 12 * 20 + 6 * 10 and points[240].tolist() == [8.0, 8.0]
-    labels, assigned, _ = head.get_targets(points, strides, ranges, [boxes], [torch.tensor([0, 8])],
+    labels, assigned, _ = head.get_targets(points, strides, ranges, [boxes], [torch.tensor([0, 8], device=device)],
                                            cam_k[None], cam2ref[None], (IMG_H, IMG_W))
     front = labels[0, 0]
     assert set(strides[front == 0].tolist()) == {16.0}
     assert set(strides[front == 8].tolist()) == {8.0}
-    out = head.loss([f for f in feats], cam_k[None], cam2ref[None], (IMG_H, IMG_W), [boxes], [torch.tensor([0, 8])])
+    out = head.loss([f for f in feats], cam_k[None], cam2ref[None], (IMG_H, IMG_W), [boxes],
+                    [torch.tensor([0, 8], device=device)])
     assert all(torch.isfinite(v) for v in out.values())
 
 
-def test_mixed_precision_keeps_targets_in_float32():
-    head = make_head()
-    cam_k, cam2ref = rig()
-    boxes, labels = scene_boxes(), torch.arange(5)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        feats = [torch.nn.functional.conv2d(_feats()[0], torch.eye(32)[..., None, None])]  # bf16 maps
+def test_mixed_precision_keeps_targets_in_float32(device):
+    head = make_head().to(device)
+    cam_k, cam2ref = rig(device)
+    boxes, labels = scene_boxes(device), torch.arange(5, device=device)
+    with torch.autocast(device.type, dtype=torch.bfloat16):
+        feats = [torch.nn.functional.conv2d(_feats(device=device)[0],
+                                            torch.eye(32, device=device)[..., None, None])]  # bf16 maps
         assert feats[0].dtype == torch.bfloat16
         points, _, _ = head.points(feats)
         losses = head.loss(feats, cam_k[None], cam2ref[None], (IMG_H, IMG_W), [boxes], [labels])
@@ -335,8 +346,8 @@ def test_mixed_precision_keeps_targets_in_float32():
     assert res["boxes"].dtype == torch.float32 and torch.isfinite(res["boxes"]).all()
 
 
-def test_no_box_above_the_score_threshold_gives_empty_predictions():
-    head = make_head(test_cfg=dict(nms_pre=10, score_thr=1.1, nms_thr=0.1, max_num=5))
-    cam_k, cam2ref = rig()
-    (res,) = head.predict(_feats(), cam_k[None], cam2ref[None])
+def test_no_box_above_the_score_threshold_gives_empty_predictions(device):
+    head = make_head(test_cfg=dict(nms_pre=10, score_thr=1.1, nms_thr=0.1, max_num=5)).to(device)
+    cam_k, cam2ref = rig(device)
+    (res,) = head.predict(_feats(device=device), cam_k[None], cam2ref[None])
     assert res["boxes"].shape == (0, 9) and res["scores"].shape == (0,) and res["labels"].shape == (0,)

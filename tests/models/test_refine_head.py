@@ -10,16 +10,17 @@ from dort_plugin.registry import MODELS
 
 
 def laplacian_loss(pred, log_sigma, target, mask=None, beta=0.0):
-    """The registered loss, built from its config as the head builds it."""
-    return MODELS.build(dict(type="LaplacianLoss", beta=beta))(pred, log_sigma, target, mask)
+    """The registered loss, built from its config as the head builds it (on the inputs' device)."""
+    return MODELS.build(dict(type="LaplacianLoss", beta=beta)).to(pred.device)(pred, log_sigma, target, mask)
 
 
-def test_coder_round_trip():
+def test_coder_round_trip(device):
     g = torch.Generator().manual_seed(0)
     boxes = torch.cat([torch.randn(20, 3, generator=g) * 10, torch.rand(20, 3, generator=g) * 3 + 0.5,
                        (torch.rand(20, 1, generator=g) * 2 - 1) * math.pi, torch.randn(20, 2, generator=g)], 1)
     targets = boxes + torch.randn(20, 9, generator=g) * 0.3
     targets[:, 3:6] = targets[:, 3:6].abs() + 0.1
+    boxes, targets = boxes.to(device), targets.to(device)
     coder = BoxResidualCoder()
     decoded = coder.decode(boxes, coder.encode(boxes, targets))
     diff = decoded - targets
@@ -27,10 +28,10 @@ def test_coder_round_trip():
     assert diff.abs().max() < 1e-5
 
 
-def test_fusion_favours_the_certain_estimate():
-    residuals = torch.tensor([[[1.0], [3.0]]])               # (R=1, n=2, A=1)
-    log_sigma = torch.log(torch.tensor([[[0.5], [2.0]]]))     # σ = 0.5 and 2.0
-    valid = torch.tensor([[True, True]])
+def test_fusion_favours_the_certain_estimate(device):
+    residuals = torch.tensor([[[1.0], [3.0]]], device=device)               # (R=1, n=2, A=1)
+    log_sigma = torch.log(torch.tensor([[[0.5], [2.0]]], device=device))     # σ = 0.5 and 2.0
+    valid = torch.tensor([[True, True]], device=device)
     w = fusion_weights(log_sigma, valid)                      # softmax(-σ)
     e0, e1 = math.exp(-0.5), math.exp(-2.0)
     assert w[0, :, 0].tolist() == pytest.approx([e0 / (e0 + e1), e1 / (e0 + e1)])
@@ -39,34 +40,34 @@ def test_fusion_favours_the_certain_estimate():
     assert iv.tolist() == pytest.approx([4.0 / 4.25, 0.25 / 4.25])
     paper = fusion_weights(log_sigma, valid, "paper")[0, :, 0]   # the literal Eq. 9
     assert paper[1] > paper[0]
-    masked = fusion_weights(log_sigma, torch.tensor([[True, False]]))[0, :, 0]
+    masked = fusion_weights(log_sigma, torch.tensor([[True, False]], device=device))[0, :, 0]
     assert masked.tolist() == [1.0, 0.0]
 
 
-def test_laplacian_loss_value():
-    pred = torch.tensor([[1.0, 2.0]])
-    target = torch.tensor([[0.5, float("nan")]])
-    log_sigma = torch.tensor([[math.log(2.0), 0.0]])
+def test_laplacian_loss_value(device):
+    pred = torch.tensor([[1.0, 2.0]], device=device)
+    target = torch.tensor([[0.5, float("nan")]], device=device)
+    log_sigma = torch.tensor([[math.log(2.0), 0.0]], device=device)
     # sqrt(2) / 2 * 0.5 + log 2 for the first attribute; the NaN target is ignored.
     assert laplacian_loss(pred, log_sigma, target).item() == pytest.approx(math.sqrt(2) / 4 + math.log(2))
 
 
-def test_laplacian_loss_attribute_weights_mask_and_loss_weight():
-    pred = torch.tensor([[1.0, 0.0], [3.0, 1.0]])
-    target = torch.zeros(2, 2)
-    log_sigma = torch.zeros(2, 2)
-    mask = torch.tensor([[True, True], [False, True]])
+def test_laplacian_loss_attribute_weights_mask_and_loss_weight(device):
+    pred = torch.tensor([[1.0, 0.0], [3.0, 1.0]], device=device)
+    target = torch.zeros(2, 2, device=device)
+    log_sigma = torch.zeros(2, 2, device=device)
+    mask = torch.tensor([[True, True], [False, True]], device=device)
     # Attribute 0: only row 0 counts, sqrt(2) * 1; attribute 1: mean of 0 and sqrt(2) * 1.
-    loss = MODELS.build(dict(type="LaplacianLoss", attribute_weights=(2.0, 1.0), loss_weight=0.5))
+    loss = MODELS.build(dict(type="LaplacianLoss", attribute_weights=(2.0, 1.0), loss_weight=0.5)).to(device)
     expected = 0.5 * (2.0 * math.sqrt(2) + 1.0 * math.sqrt(2) / 2)
     assert loss(pred, log_sigma, target, mask).item() == pytest.approx(expected)
-    assert loss(pred, log_sigma, target, torch.zeros(2, 2, dtype=torch.bool)).item() == 0.0
+    assert loss(pred, log_sigma, target, torch.zeros(2, 2, dtype=torch.bool, device=device)).item() == 0.0
 
 
-def test_beta_nll_gives_the_residual_l1_gradients_and_keeps_the_optimal_sigma():
-    target = torch.tensor([[2.0, 0.0]])
-    log_sigma = torch.tensor([[math.log(4.0), math.log(0.5)]], requires_grad=True)
-    pred = torch.zeros(1, 2, requires_grad=True)
+def test_beta_nll_gives_the_residual_l1_gradients_and_keeps_the_optimal_sigma(device):
+    target = torch.tensor([[2.0, 0.0]], device=device)
+    log_sigma = torch.tensor([[math.log(4.0), math.log(0.5)]], requires_grad=True, device=device)
+    pred = torch.zeros(1, 2, requires_grad=True, device=device)
     # β = 0: the plain NLL; the residual's gradient shrinks as 1 / σ.
     laplacian_loss(pred, log_sigma, target).backward()
     assert pred.grad[0, 0].item() == pytest.approx(-math.sqrt(2) / 4)
@@ -78,8 +79,8 @@ def test_beta_nll_gives_the_residual_l1_gradients_and_keeps_the_optimal_sigma():
     assert pred.grad[0].tolist() == pytest.approx([-math.sqrt(2), math.sqrt(2) * 0.0])
     # d/ds = σ * (1 - sqrt(2) |e| / σ): zero where σ = sqrt(2) |e|, as for β = 0.
     assert log_sigma.grad[0, 0].item() == pytest.approx(4 * (1 - math.sqrt(2) * 2 / 4))
-    at_optimum = torch.tensor([[math.log(math.sqrt(2) * 2)]], requires_grad=True)
-    laplacian_loss(torch.zeros(1, 1), at_optimum, target[:, :1], beta=1.0).backward()
+    at_optimum = torch.tensor([[math.log(math.sqrt(2) * 2)]], requires_grad=True, device=device)
+    laplacian_loss(torch.zeros(1, 1, device=device), at_optimum, target[:, :1], beta=1.0).backward()
     assert abs(at_optimum.grad.item()) < 1e-6
 
 
@@ -88,39 +89,41 @@ def tiny_head(**kw):
     return RecurrentRefineHead(in_channels=4, block_channels=(8, 8, 4), mlp_channels=(16, 16, 8), **kw)
 
 
-def test_head_shapes_and_recurrence():
-    head = tiny_head()
-    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3)
+def test_head_shapes_and_recurrence(device):
+    head = tiny_head().to(device)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3, device=device)
     calls = []
 
     def extract(b):
         calls.append(b)
-        return torch.rand(b.shape[0], 2, 4, 3, 5, 5)
-    final, its = head(boxes, extract, torch.tensor([[0.0, 0.5]] * 3), torch.tensor([[True, False]] * 3))
+        return torch.rand(b.shape[0], 2, 4, 3, 5, 5).to(device)
+    final, its = head(boxes, extract, torch.tensor([[0.0, 0.5]] * 3, device=device),
+                      torch.tensor([[True, False]] * 3, device=device))
     assert len(its) == 3 and len(calls) == 3 and final.shape == (3, 9)
     assert its[0]["residuals"].shape == (3, 2, 9) and its[0]["log_sigma"].shape == (3, 2, 9)
     assert not calls[1].requires_grad  # detached between iterations
 
 
-def test_gradients_reach_the_head_and_training_reduces_the_loss():
+def test_gradients_reach_the_head_and_training_reduces_the_loss(device):
     torch.manual_seed(0)
-    head = tiny_head()
-    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 4)
+    head = tiny_head().to(device)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 4, device=device)
     targets = boxes.clone()
     targets[:, 0] += 0.7
-    vols = torch.rand(4, 2, 4, 3, 5, 5)
+    vols = torch.rand(4, 2, 4, 3, 5, 5).to(device)
+    dt, valid = torch.tensor([[0.0, 0.5]] * 4, device=device), torch.ones(4, 2, dtype=torch.bool, device=device)
     opt = torch.optim.Adam(head.parameters(), lr=3e-3)
     losses = []
     for _ in range(60):
-        _, its = head(boxes, lambda b: vols, torch.tensor([[0.0, 0.5]] * 4), torch.ones(4, 2, dtype=torch.bool))
-        loss = head.loss(its, targets, torch.ones(4, dtype=torch.bool))["loss_refine"]
+        _, its = head(boxes, lambda b: vols, dt, valid)
+        loss = head.loss(its, targets, torch.ones(4, dtype=torch.bool, device=device))["loss_refine"]
         opt.zero_grad()
         loss.backward()
         assert head.net.out.weight.grad.abs().sum() > 0
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < losses[0] - 1.0
-    final, _ = head(boxes, lambda b: vols, torch.tensor([[0.0, 0.5]] * 4), torch.ones(4, 2, dtype=torch.bool))
+    final, _ = head(boxes, lambda b: vols, dt, valid)
     assert (final[:, 0] - targets[:, 0]).abs().mean() < 0.35  # moved towards the target (was 0.7)
 
 
@@ -138,48 +141,50 @@ def _blob_volumes(offsets, size=7, channels=2):
     return vol.contiguous()
 
 
-def _fit_offsets(pooling, steps=150):
+def _fit_offsets(pooling, device, steps=150):
     """Trains a head to read the blob's offset as the x/y residual; returns the test error (cells)."""
     torch.manual_seed(0)
     head = RecurrentRefineHead(in_channels=2, block_channels=(8, 8), mlp_channels=(32, 32, 16),
-                               pooling=pooling, spatial_size=(7, 7))
+                               pooling=pooling, spatial_size=(7, 7)).to(device)
     opt = torch.optim.Adam(head.parameters(), lr=3e-3)
-    dt, valid = torch.tensor([[0.0, 0.5]]).expand(32, 2), torch.ones(32, 2, dtype=torch.bool)
+    dt = torch.tensor([[0.0, 0.5]], device=device).expand(32, 2)
+    valid = torch.ones(32, 2, dtype=torch.bool, device=device)
     boxes = torch.tensor([[0.0, 0.0, 0.0, 4.0, 2.0, 1.5, 0.0, 0.0, 0.0]]).expand(32, 9)
 
-    def batch(gen):
+    def batch(gen):  # drawn on the CPU (the same blobs on every device), then moved
         offsets = torch.rand(32, 2, generator=gen) * 4 - 2
         targets = boxes.clone()
         targets[:, :2] += offsets
-        return _blob_volumes(offsets), targets
+        return _blob_volumes(offsets).to(device), targets.to(device)
 
     gen = torch.Generator().manual_seed(0)
     for _ in range(steps):
         vols, targets = batch(gen)
-        _, its = head(boxes, lambda b, v=vols: v, dt, valid, num_iters=1)
-        loss = head.loss(its, targets, torch.ones(32, dtype=torch.bool))["loss_refine"]
+        _, its = head(boxes.to(device), lambda b, v=vols: v, dt, valid, num_iters=1)
+        loss = head.loss(its, targets, torch.ones(32, dtype=torch.bool, device=device))["loss_refine"]
         opt.zero_grad()
         loss.backward()
         opt.step()
     head.eval()
     vols, targets = batch(torch.Generator().manual_seed(123))
     with torch.no_grad():
-        final, _ = head(boxes, lambda b: vols, dt, valid, num_iters=1)
+        final, _ = head(boxes.to(device), lambda b: vols, dt, valid, num_iters=1)
     return (final[:, :2] - targets[:, :2]).norm(dim=1).mean().item()
 
 
-def test_flatten_pooling_reads_where_the_object_is_and_mean_pooling_cannot():
+def test_flatten_pooling_reads_where_the_object_is_and_mean_pooling_cannot(device):
     # Offsets are uniform in [-2, 2]^2 cells: predicting zero errs by ~1.5 cells on average.
-    flatten, mean = _fit_offsets("flatten"), _fit_offsets("mean")
+    flatten, mean = _fit_offsets("flatten", device), _fit_offsets("mean", device)
     assert flatten < 0.5
     assert mean > 2 * flatten
 
 
-def test_correlation_cost_channel_is_the_cosine_of_the_two_volumes():
-    head = tiny_head(cost="concat_corr")
-    vols = torch.rand(3, 2, 4, 2, 5, 5)
+def test_correlation_cost_channel_is_the_cosine_of_the_two_volumes(device):
+    head = tiny_head(cost="concat_corr").to(device)
+    vols = torch.rand(3, 2, 4, 2, 5, 5).to(device)
     vols[:, 1] = -vols[:, 0]  # the past frame anti-correlated with the current one
-    cost = head.cost_volumes(vols, torch.tensor([[0.0, 0.5]] * 3)).view(3, 2, 2 * 4 + 2, 2, 5, 5)
+    cost = head.cost_volumes(vols, torch.tensor([[0.0, 0.5]] * 3, device=device)).view(3, 2, 2 * 4 + 2, 2, 5, 5)
+    cost = cost.cpu()
     assert torch.allclose(cost[:, 0, -1], torch.ones(3, 2, 5, 5), atol=1e-5)    # current vs itself
     assert torch.allclose(cost[:, 1, -1], -torch.ones(3, 2, 5, 5), atol=1e-5)
     assert torch.allclose(cost[:, 1, -2], torch.full((3, 2, 5, 5), 0.5))         # the Δt channel
@@ -187,16 +192,17 @@ def test_correlation_cost_channel_is_the_cosine_of_the_two_volumes():
         tiny_head(cost="sum")
 
 
-def test_log_sigma_stays_bounded_when_residuals_fit_exactly():
+def test_log_sigma_stays_bounded_when_residuals_fit_exactly(device):
     from dort_plugin.models.refine_heads.refine_net import LOG_SIGMA_BOUND
     torch.manual_seed(0)
-    head = tiny_head()
-    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 4)
-    vols = torch.rand(4, 2, 4, 3, 5, 5)
+    head = tiny_head().to(device)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 4, device=device)
+    vols = torch.rand(4, 2, 4, 3, 5, 5).to(device)
+    dt, valid = torch.tensor([[0.0, 0.5]] * 4, device=device), torch.ones(4, 2, dtype=torch.bool, device=device)
     opt = torch.optim.Adam(head.parameters(), lr=1e-2)
     for _ in range(100):  # the target is the box itself: residual 0 is reachable exactly
-        _, its = head(boxes, lambda b: vols, torch.tensor([[0.0, 0.5]] * 4), torch.ones(4, 2, dtype=torch.bool))
-        loss = head.loss(its, boxes, torch.ones(4, dtype=torch.bool))["loss_refine"]
+        _, its = head(boxes, lambda b: vols, dt, valid)
+        loss = head.loss(its, boxes, torch.ones(4, dtype=torch.bool, device=device))["loss_refine"]
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -204,17 +210,17 @@ def test_log_sigma_stays_bounded_when_residuals_fit_exactly():
     assert its[0]["log_sigma"].min() >= -LOG_SIGMA_BOUND
 
 
-def test_decoupled_nets_each_predict_only_their_own_attributes():
+def test_decoupled_nets_each_predict_only_their_own_attributes(device):
     groups = ((8, 0), (1, 2, 3, 4, 5, 6), (7,))  # out of order, to check the reordering
-    head = tiny_head(attribute_groups=groups)
+    head = tiny_head(attribute_groups=groups).to(device)
     assert [net.out.out_features for net in head.net.nets] == [4, 12, 2]  # residual + log σ per attribute
-    vols = torch.rand(3, 2, 4, 3, 5, 5)
-    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3)
-    args = (torch.tensor([[0.0, 0.5]] * 3), torch.ones(3, 2, dtype=torch.bool))
+    vols = torch.rand(3, 2, 4, 3, 5, 5).to(device)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3, device=device)
+    args = (torch.tensor([[0.0, 0.5]] * 3, device=device), torch.ones(3, 2, dtype=torch.bool, device=device))
     for g, group in enumerate(groups):
         with torch.no_grad():
             before = head(boxes, lambda b: vols, *args, num_iters=1)[1][0]["residuals"]
-            head.net.nets[g].out.bias[: len(group)] += torch.arange(1.0, len(group) + 1)
+            head.net.nets[g].out.bias[: len(group)] += torch.arange(1.0, len(group) + 1, device=device)
             after = head(boxes, lambda b: vols, *args, num_iters=1)[1][0]["residuals"]
         changed = (after - before).abs().amax(dim=(0, 1)) > 0
         assert changed.nonzero().flatten().tolist() == sorted(group)
@@ -229,19 +235,20 @@ def test_decoupled_groups_must_split_the_attributes():
         tiny_head(attribute_groups=((0, 1), (2, 3)))
 
 
-def _fit_height_sign(num_3d_blocks: int) -> float:
+def _fit_height_sign(num_3d_blocks: int, device) -> float:
     """Fits a tiny RefineNet to +1 for a blob in the top layer and -1 in the bottom one: the same
     map once averaged over height, so only 3D blocks can tell them apart. Returns the mean error."""
     from dort_plugin.models.refine_heads.refine_net import RefineNet
     torch.manual_seed(0)
     net = RefineNet(1, block_channels=(4, 4), mlp_channels=(16, 8), code_size=1, spatial_size=(3, 3),
-                    num_3d_blocks=num_3d_blocks)
+                    num_3d_blocks=num_3d_blocks).to(device)
     gen = torch.Generator().manual_seed(0)
     top = torch.rand(64, generator=gen) < 0.5
     vols = torch.zeros(64, 1, 2, 3, 3)
     vols[top, 0, 1, 1, 1] = 1.0
     vols[~top, 0, 0, 1, 1] = 1.0
     target = top.float() * 2 - 1
+    vols, target = vols.to(device), target.to(device)
     opt = torch.optim.Adam(net.parameters(), lr=1e-2)
     for _ in range(150):
         loss = (net(vols)[0][:, 0] - target).abs().mean()
@@ -253,13 +260,13 @@ def _fit_height_sign(num_3d_blocks: int) -> float:
         return (net(vols)[0][:, 0] - target).abs().mean().item()
 
 
-def test_3d_blocks_see_the_height_that_averaging_loses():
+def test_3d_blocks_see_the_height_that_averaging_loses(device):
     from dort_plugin.models.refine_heads.refine_net import RefineNet
-    net = RefineNet(3, block_channels=(4, 4, 2), spatial_size=(5, 5), num_3d_blocks=2)
+    net = RefineNet(3, block_channels=(4, 4, 2), spatial_size=(5, 5), num_3d_blocks=2).to(device)
     assert [type(b.conv1).__name__ for b in list(net.blocks3d) + list(net.blocks)] == ["Conv3d", "Conv3d", "Conv2d"]
-    residuals, log_sigma = net(torch.rand(6, 3, 4, 5, 5))
+    residuals, log_sigma = net(torch.rand(6, 3, 4, 5, 5).to(device))
     assert residuals.shape == log_sigma.shape == (6, 9)
-    assert _fit_height_sign(0) > 0.9  # all-2D: the best it can do is predict 0
-    assert _fit_height_sign(1) < 0.2
+    assert _fit_height_sign(0, device) > 0.9  # all-2D: the best it can do is predict 0
+    assert _fit_height_sign(1, device) < 0.2
     with pytest.raises(ValueError, match="num_3d_blocks"):
         RefineNet(3, block_channels=(4,), spatial_size=(5, 5), num_3d_blocks=2)

@@ -25,8 +25,8 @@ PARAMS = {18: 11_689_512 - (512 * 1000 + 1000), 50: 25_557_032 - (2048 * 1000 + 
 
 
 @pytest.mark.parametrize("depth,expected", [(18, R18_KEYS), (50, R50_KEYS)])
-def test_torchvision_keys_and_parameter_count(depth, expected):
-    net = ResNet(depth=depth)
+def test_torchvision_keys_and_parameter_count(depth, expected, device):
+    net = ResNet(depth=depth).to(device)
     state = net.state_dict()
     for key, shape in expected.items():
         assert tuple(state[key].shape) == shape, key
@@ -34,29 +34,29 @@ def test_torchvision_keys_and_parameter_count(depth, expected):
     assert not any(k.startswith("fc.") for k in state)
 
 
-def test_output_strides_and_small_variant():
-    net = MODELS.build(dict(type="ResNet", depth=18, base_channels=16, out_indices=(1, 2, 3)))
-    outs = net(torch.zeros(1, 3, 64, 96))
+def test_output_strides_and_small_variant(device):
+    net = MODELS.build(dict(type="ResNet", depth=18, base_channels=16, out_indices=(1, 2, 3))).to(device)
+    outs = net(torch.zeros(1, 3, 64, 96, device=device))
     assert [tuple(o.shape) for o in outs] == [(1, 32, 8, 12), (1, 64, 4, 6), (1, 128, 2, 3)]
     assert net.out_channels == [16, 32, 64, 128]
 
 
-def test_without_stem_for_bev():
+def test_without_stem_for_bev(device):
     net = ResNet(depth=18, in_channels=40, base_channels=32, num_stages=3, strides=(1, 2, 2),
-                 out_indices=(0, 1, 2), with_stem=False)
-    outs = net(torch.zeros(2, 40, 32, 32))
+                 out_indices=(0, 1, 2), with_stem=False).to(device)
+    outs = net(torch.zeros(2, 40, 32, 32, device=device))
     assert [tuple(o.shape) for o in outs] == [(2, 32, 32, 32), (2, 64, 16, 16), (2, 128, 8, 8)]
 
 
-def test_pretrained_loading(tmp_path):
+def test_pretrained_loading(tmp_path, device):
     src = ResNet(depth=18, base_channels=8)
     state = dict(src.state_dict())
     state["fc.weight"] = torch.zeros(1000, 64)  # torchvision files carry the classifier
     path = tmp_path / "r18.pth"
     torch.save(state, path)
-    net = ResNet(depth=18, base_channels=8, init_cfg=dict(type="Pretrained", checkpoint=str(path)))
+    net = ResNet(depth=18, base_channels=8, init_cfg=dict(type="Pretrained", checkpoint=str(path))).to(device)
     for k, v in src.state_dict().items():
-        assert torch.equal(net.state_dict()[k], v), k
+        assert torch.equal(net.state_dict()[k], v.to(device)), k
 
 
 def test_pretrained_errors_name_file_and_key(tmp_path):
@@ -71,14 +71,14 @@ def test_pretrained_errors_name_file_and_key(tmp_path):
         ResNet(depth=18, base_channels=16, init_cfg=dict(type="Pretrained", checkpoint=str(tmp_path / "narrow.pth")))
 
 
-def test_frozen_stages_and_norm_eval():
-    net = ResNet(depth=18, base_channels=8, frozen_stages=1, norm_eval=True).train()
+def test_frozen_stages_and_norm_eval(device):
+    net = ResNet(depth=18, base_channels=8, frozen_stages=1, norm_eval=True).to(device).train()
     assert not net.conv1.weight.requires_grad
     assert not any(p.requires_grad for p in net.layer1.parameters())
     assert all(p.requires_grad for p in net.layer2.parameters())
     assert not any(m.training for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d))
     before = net.layer2[0].bn1.running_mean.clone()
-    net(torch.randn(2, 3, 32, 32))
+    net(torch.randn(2, 3, 32, 32).to(device))
     assert torch.equal(before, net.layer2[0].bn1.running_mean)
-    net2 = ResNet(depth=18, base_channels=8, frozen_stages=0).train()
+    net2 = ResNet(depth=18, base_channels=8, frozen_stages=0).to(device).train()
     assert not net2.bn1.training and net2.layer1[0].bn1.training
