@@ -56,10 +56,11 @@ class NearestCenterAssigner:
             rows = (batch_idx == b).nonzero(as_tuple=True)[0]
             if len(rows) == 0 or len(gt) == 0:
                 continue
-            dist = torch.cdist(boxes[rows, :2], gt[:, :2].to(boxes))
+            gt = gt.to(boxes)  # ground truth may come on another device than the proposals
+            dist = torch.cdist(boxes[rows, :2], gt[:, :2])
             dist = dist.masked_fill(labels[rows, None] != gt_lab[None].to(labels), float("inf"))
             best, idx = dist.min(dim=1)
             ok = best < self._radius(labels[rows], best)
-            targets[rows[ok]] = gt[idx[ok]].to(boxes)
+            targets[rows[ok]] = gt[idx[ok]]
             matched[rows[ok]] = True
         return targets, matched
