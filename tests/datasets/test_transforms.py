@@ -364,6 +364,35 @@ def test_depth_targets_follow_augmentation(scene, seed):
     assert hits >= 10
 
 
+def test_points_near_an_image_hold_every_point_the_exact_projection_keeps():
+    """The cheap all-camera cull keeps a superset of what project_points keeps (and not much more)."""
+    from dort_plugin.datasets.transforms.depth import _points_near_image
+    from dort_plugin.structures.camera import project_points
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform(-40, 40, (20000, 3))
+    yaws = np.linspace(0, 2 * np.pi, 6, endpoint=False) + rng.normal(0, 0.1, 6)
+    cam2ref = np.stack([_camera(y, rng) for y in yaws])
+    K = np.tile(np.array([[400.0, 0, 200], [0, 400, 112], [0, 0, 1]]), (6, 1, 1))
+    ida = np.stack([np.array([[s, 0, dx], [0, s, dy], [0, 0, 1]]) for s, dx, dy in rng.uniform(0.5, 1.2, (6, 3))])
+    near = _points_near_image(xyz, K, cam2ref, ida, 400, 224)
+    for n in range(6):
+        _, _, mask = project_points(xyz, K[n], cam2ref[n], ida[n], image_size=(400, 224), min_depth=1.0)
+        kept = np.flatnonzero(mask)
+        assert len(kept) > 100 and np.isin(kept, near[n]).all()
+        assert len(near[n]) < 1.1 * len(kept) + 50  # a one-pixel margin, not half of space
+
+
+def _camera(yaw: float, rng) -> np.ndarray:
+    """cam2ref of a camera looking along ``yaw`` in the ground plane (OpenCV axes), near the origin."""
+    forward = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    right = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+    down = np.array([0.0, 0.0, -1.0])
+    t = np.eye(4)
+    t[:3, :3] = np.stack([right, down, forward], axis=1)
+    t[:3, 3] = rng.normal(0, 1, 3)
+    return t
+
+
 def test_depth_map_keeps_nearest_point_per_pixel():
     uv = np.array([[1.2, 0.7], [1.9, 0.1], [0.5, 2.5]])
     out = depth_map(uv, np.array([7.0, 3.0, 5.0]), 3, 2)

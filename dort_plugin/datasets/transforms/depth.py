@@ -43,6 +43,32 @@ def depth_map(uv: np.ndarray, depth: np.ndarray, height: int, width: int) -> np.
     return out
 
 
+def _points_near_image(xyz: np.ndarray, K: np.ndarray, cam2ref: np.ndarray, ida: np.ndarray,
+                       width: int, height: int, margin: float = 1.0) -> list:
+    """Per camera, the indices of the points that may project inside its image.
+
+    One matrix product projects the points into every camera at once (``ida @ K @ ref2cam``, a
+    different order of operations than :func:`project_points`), and a point is kept when it lies
+    ``margin`` pixels or less outside the image and in front of the camera: a superset of the
+    points :func:`project_points` keeps, which then runs on a sixth of the points instead of all.
+
+    Args:
+        xyz: (P, 3) reference-frame points; K, ida: (N, 3, 3); cam2ref: (N, 4, 4).
+    """
+    proj = (ida @ K) @ np.linalg.inv(cam2ref)[:, :3, :]                 # (N, 3, 4)
+    # (N, 3, P): each camera's u, v, z rows contiguous, so the tests below stream through memory.
+    pix = (proj[:, :, :3].reshape(-1, 3) @ xyz.T + proj[:, :, 3].reshape(-1, 1)).reshape(len(proj), 3, -1)
+    near = []
+    for u_pix, v_pix, z in pix:              # z: camera depth (the last rows of ida and K are 0, 0, 1)
+        # Inside without dividing by z: -margin <= u / z < width + margin, for z > 0.
+        keep = np.flatnonzero(z > 0)
+        u_pix, v_pix, z = u_pix.take(keep), v_pix.take(keep), z.take(keep)
+        inside = (u_pix >= -margin * z) & (u_pix < (width + margin) * z) & \
+            (v_pix >= -margin * z) & (v_pix < (height + margin) * z)
+        near.append(keep[inside])
+    return near
+
+
 @TRANSFORMS.register_module()
 class PointsToDepthTargets:
     """``depth_gt`` (T, N, H, W) float32: camera depth (metres) of each frame's lidar points.
@@ -73,13 +99,14 @@ class PointsToDepthTargets:
             lidar2ref = np.asarray(info_field(info, "lidar", "sensor2ego"), dtype=np.float64)
             points = load_lidar_points(resolve_path(results, path, self.data_root), info.get("token"))
             xyz = apply_transform(bda @ lidar2ref, points[:, :3])
-            uv, depth, mask = project_points(xyz[None], results["intrinsics"][t], results["cam2ref"][t],
-                                             results["ida"][t], image_size=(width, height),
-                                             min_depth=self.min_depth)
-            if self.max_depth is not None:
-                mask &= depth <= self.max_depth
-            for n in range(out.shape[1]):
-                out[t, n] = depth_map(uv[n][mask[n]], depth[n][mask[n]], height, width)
+            K, cam2ref, ida = results["intrinsics"][t], results["cam2ref"][t], results["ida"][t]
+            for n, idx in enumerate(_points_near_image(xyz, K, cam2ref, ida, width, height)):
+                # The exact projection, on the few points that may fall in this image.
+                uv, depth, mask = project_points(xyz[idx], K[n], cam2ref[n], ida[n],
+                                                 image_size=(width, height), min_depth=self.min_depth)
+                if self.max_depth is not None:
+                    mask &= depth <= self.max_depth
+                out[t, n] = depth_map(uv[mask], depth[mask], height, width)
         results["depth_gt"] = out
         return results
 
