@@ -104,17 +104,30 @@ class Stages:
     def __init__(self, work: Path):
         self.work = work
         work.mkdir(parents=True, exist_ok=True)
+        self.seconds = 0.0   # the compute time of every stage used, when it was first run
+        self.untimed = 0     # stages saved without their time (by an older version of this script)
 
     def run(self, name: str, spec: dict, fn):
         path = self.work / "stages" / f"{name}.json"
         if path.is_file():
             saved = json.loads(path.read_text())
             if saved.get("spec") == spec:
+                self._count(saved.get("seconds"))
                 return saved["result"]
+        start = time.time()
         result = fn()
+        seconds = time.time() - start
+        self._count(seconds)
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(path, dict(spec=spec, result=result), indent=2)  # done once wholly on disk
+        # Done once wholly on disk.
+        atomic_write_json(path, dict(spec=spec, result=result, seconds=seconds), indent=2)
         return result
+
+    def _count(self, seconds) -> None:
+        if seconds is None:
+            self.untimed += 1
+        else:
+            self.seconds += seconds
 
 
 def row_of(res: dict) -> dict:
@@ -242,7 +255,9 @@ def markdown(result: dict) -> str:
               "are noise.**", ""] if unusable else [])
     lines += [f"Seeds {meta['seeds']}; detectors trained once for {meta['detector_iters']} iterations "
              f"(seed 0) and frozen; each DORT variant {meta['dort_iters']} iterations per seed; "
-             f"{meta['wall_minutes']:.0f} min on {meta['machine']}; commit {meta['commit']}. "
+             f"{meta['stage_minutes']:.0f} min of stages"
+             + (f" (and {meta['untimed_stages']} stages saved without their time)" if meta["untimed_stages"] else "")
+             + f", this run {meta['wall_minutes']:.0f} min, on {meta['machine']}; commit {meta['commit']}. "
              "Mean ± standard deviation over seeds (the frozen detectors' rows are single runs).", ""]
     cols = ("mAP", "mATE", "mAVE", "NDS", "AMOTA", "mATE_moving")
     head = "| row | " + " | ".join(cols) + " |"
@@ -320,6 +335,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     result = dict(table5=table5, table4=table4, fig5=fig5, comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
+                            stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
                             machine=args.machine))
     write(result, out, start)  # the paper's tables first: the ablations below take long
@@ -338,7 +354,8 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             dict(ablation=name, metric=m, better="lower" if sign < 0 else "higher", **d, holds_2se=holds(d, sign))
             for name in args.ablations for m, sign in ABLATION_METRICS
             for d in [paired_difference(ablations[name][m], ablations["pred"][m])]]
-        result["meta"]["wall_minutes"] = (time.time() - start) / 60
+        result["meta"].update(wall_minutes=(time.time() - start) / 60, stage_minutes=stages.seconds / 60,
+                              untimed_stages=stages.untimed)
         write(result, out, start)
     return result
 
