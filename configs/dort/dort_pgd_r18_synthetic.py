@@ -2,10 +2,13 @@
 # PGD has no frustum: DORT lifts PGD's image features (one 1/16 map, 96 channels) with its own
 # LSSViewTransformer (depth net only, trained by its depth loss on the lidar targets; the BEV
 # grid arguments are unused), bins 2-42 m at 1 m and 32 context channels as the synthetic BEVDepth.
-# Local volumes of the paper's size (ego axes, docs/paper_vs_ours.md); RefineNet at a quarter of
-# the paper's width with the plain Laplacian loss (the CPU-budget tuning of
-# dort_bevdepth_r18_synthetic.py was not repeated for PGD, whose own depth net DORT trains jointly
-# here). PGD detects on the current frame only; the past frame
+# Local volumes of the paper's size (ego axes, docs/paper_vs_ours.md); the refinement of
+# dort_bevdepth_r18_synthetic.py, tuned there for a CPU budget of minutes (two 32-channel blocks,
+# the beta-NLL Laplacian with yaw left out and velocity at 0.2, one net for the BEV centre and one
+# for the rest, the detector's proposals only, EMA weights). With the earlier untuned head (six
+# blocks 64..16, the plain Laplacian, noisy ground truth as extra proposals) DORT learned the
+# noisy-GT residuals and did not improve PGD at all (docs/results.md, the paper's tables).
+# PGD detects on the current frame only; the past frame
 # feeds DORT's cost volumes. Train ../pgd/pgd_r18_synthetic.py first and pass its checkpoint:
 # --cfg-options model.proposal_checkpoint=work_dirs/pgd_r18_synthetic/latest.pth
 _base_ = ['../pgd/pgd_r18_synthetic.py', './_base_/refinement.py']
@@ -19,17 +22,21 @@ model = dict(
                           context_channels=32, dbound=(2.0, 42.0, 1.0), stride=16,
                           num_depth_blocks=1, with_aspp=False),
     roi_extractor={{_base_.roi_extractor}},
-    refine_head=dict(type='RecurrentRefineHead', block_channels=(64, 64, 64, 16, 16, 16),
-                     mlp_channels=(64, 32, 16), fusion='softmax_neg_sigma'),
+    refine_head=dict(type='RecurrentRefineHead', block_channels=(32, 32), mlp_channels=(128, 64, 32),
+                     fusion='softmax_neg_sigma',
+                     loss_refine=dict(type='LaplacianLoss', beta=1.0,
+                                      attribute_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
+                     attribute_groups=((0, 1), (2, 3, 4, 5, 6, 7, 8))),
     num_iters=3,
     freeze_proposal_detector=True,
-    proposal_source='both',
+    proposal_source='detector',
     noisy_gt={{_base_.noisy_gt}},
     max_proposals=50,
     assigner=dict(type='NearestCenterAssigner', max_distance=2.0),
     depth_loss_weight=3.0,
     proposal_checkpoint=None)
 # The dataset dicts of the base were built with its num_frames: set it there too.
+custom_hooks = [dict(type='EMAHook', momentum=0.02)]
 train_dataloader = dict(dataset=dict(num_frames=num_frames))
 val_dataloader = dict(dataset=dict(num_frames=num_frames))
 test_dataloader = val_dataloader
