@@ -79,7 +79,7 @@ def mahalanobis_matrix(det_xy: np.ndarray, det_var: np.ndarray, det_labels: np.n
     d2 = dx * dx
     d2 += dy * dy
     d2 /= det_var[:, None] + track_var
-    d2[d2 > gate] = np.inf
+    d2[~(d2 <= gate)] = np.inf  # NaN too
     return d2
 
 
