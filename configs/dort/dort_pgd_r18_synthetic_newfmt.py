@@ -2,7 +2,9 @@
 # LSSViewTransformer lifting PGD's image features (PGD has no frustum).
 from mmengine.config import read_base
 
+from dort_plugin.engine.ema import EMAHook
 from dort_plugin.models.detectors import DORT
+from dort_plugin.models.losses import LaplacianLoss
 from dort_plugin.models.refine_heads import RecurrentRefineHead
 from dort_plugin.models.task_utils import NearestCenterAssigner
 from dort_plugin.models.view_transformers import LSSViewTransformer
@@ -19,16 +21,20 @@ model = dict(
                           context_channels=32, dbound=(2.0, 42.0, 1.0), stride=16,
                           num_depth_blocks=1, with_aspp=False),
     roi_extractor=roi_extractor,
-    refine_head=dict(type=RecurrentRefineHead, block_channels=(64, 64, 64, 16, 16, 16),
-                     mlp_channels=(64, 32, 16), fusion='softmax_neg_sigma'),
+    refine_head=dict(type=RecurrentRefineHead, block_channels=(32, 32), mlp_channels=(128, 64, 32),
+                     fusion='softmax_neg_sigma',
+                     loss_refine=dict(type=LaplacianLoss, beta=1.0,
+                                      attribute_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
+                     attribute_groups=((0, 1), (2, 3, 4, 5, 6, 7, 8))),
     num_iters=3,
     freeze_proposal_detector=True,
-    proposal_source='both',
+    proposal_source='detector',
     noisy_gt=noisy_gt,
     max_proposals=50,
     assigner=dict(type=NearestCenterAssigner, max_distance=2.0),
     depth_loss_weight=3.0,
     proposal_checkpoint=None)
+custom_hooks = [dict(type=EMAHook, momentum=0.02)]
 train_dataloader.dataset.num_frames = num_frames
 val_dataloader.dataset.num_frames = num_frames
 test_dataloader = val_dataloader

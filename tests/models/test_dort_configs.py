@@ -51,7 +51,9 @@ def build(name, **options):
 
 @pytest.mark.parametrize("name", SYNTHETIC)
 def test_synthetic_config_trains_on_a_real_batch(name, synthetic_root, device, to_device):
-    cfg, model = build(name)
+    # The configs train on the detector's proposals only; an untrained PGD's all miss the objects,
+    # so noisy ground truth joins them here to give the refinement something to match.
+    cfg, model = build(name, **({"model.proposal_source": "both"} if "pgd" in name else {}))
     # Sample 3 of the first train scene: a past keyframe exists, annotated objects move.
     batch = one_sample_batch(cfg, "train_dataloader", synthetic_root, 3)
     assert batch["img"].shape[:3] == (1, 2, 6) and bool(batch["frame_valid"].all())
