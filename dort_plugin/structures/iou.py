@@ -127,6 +127,11 @@ def _lens_upper(r1, r2, d):
     return small * xp.minimum(2.0 * clamp_min(r1 + r2 - d, 0.0), math.pi * small)
 
 
+def _circumradius(boxes):
+    """Radius (N,) of each footprint's circumscribed circle (half its diagonal)."""
+    return namespace(boxes).sqrt(boxes[:, L] ** 2 + boxes[:, W] ** 2) / 2
+
+
 def overlap_stats(boxes):
     """Per-box quantities (6, N) of the cheap overlap tests: inscribed and circumscribed BEV radii,
     footprint area, volume, top and bottom z. Computed once per box, gathered per pair."""
@@ -134,7 +139,7 @@ def overlap_stats(boxes):
     xp = namespace(boxes)
     length, width, height, z = boxes[:, L], boxes[:, W], boxes[:, H], boxes[:, Z]
     area = length * width
-    return xp.stack([xp.minimum(length, width) / 2, xp.sqrt(length * length + width * width) / 2,
+    return xp.stack([xp.minimum(length, width) / 2, _circumradius(boxes),
                      area, area * height, z + height / 2, z - height / 2])
 
 
@@ -202,10 +207,7 @@ def candidate_pairs(a, b, mode: str = "bev"):
     Returns:
         ia, ib: (P,) integer indices into ``a`` and ``b``, in row-major order.
     """
-    xp = namespace(a, b)
-    reach_a = xp.sqrt(a[:, L] ** 2 + a[:, W] ** 2) / 2
-    reach_b = xp.sqrt(b[:, L] ** 2 + b[:, W] ** 2) / 2
-    ia, ib, _ = close_pairs(a[:, X], a[:, Y], reach_a, b[:, X], b[:, Y], reach_b)
+    ia, ib, _ = close_pairs(a[:, X], a[:, Y], _circumradius(a), b[:, X], b[:, Y], _circumradius(b))
     if mode == "3d" and len(ia):
         keep = _overlap_z(a[ia], b[ib]) > 0
         ia, ib = ia[keep], ib[keep]
