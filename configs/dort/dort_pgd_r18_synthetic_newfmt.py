@@ -4,14 +4,12 @@ from mmengine.config import read_base
 
 from dort_plugin.engine.ema import EMAHook
 from dort_plugin.models.detectors import DORT
-from dort_plugin.models.losses import LaplacianLoss
-from dort_plugin.models.refine_heads import RecurrentRefineHead
 from dort_plugin.models.task_utils import NearestCenterAssigner
 from dort_plugin.models.view_transformers import LSSViewTransformer
 
 with read_base():
     from ..pgd.pgd_r18_synthetic_newfmt import *
-    from ._base_.refinement import *  # roi_extractor, refine_head, noisy_gt
+    from ._base_.refinement import *  # roi_extractor, synthetic_refine_head, noisy_gt
 
 num_frames = 2
 model = dict(
@@ -21,11 +19,7 @@ model = dict(
                           context_channels=32, dbound=(2.0, 42.0, 1.0), stride=16,
                           num_depth_blocks=1, with_aspp=False),
     roi_extractor=roi_extractor,
-    refine_head=dict(type=RecurrentRefineHead, block_channels=(32, 32), mlp_channels=(128, 64, 32),
-                     fusion='softmax_neg_sigma',
-                     loss_refine=dict(type=LaplacianLoss, beta=1.0,
-                                      attribute_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
-                     attribute_groups=((0, 1), (2, 3, 4, 5, 6, 7, 8))),
+    refine_head=synthetic_refine_head,
     num_iters=3,
     freeze_proposal_detector=True,
     proposal_source='detector',

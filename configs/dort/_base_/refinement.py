@@ -11,6 +11,14 @@ roi_extractor = dict(type='LocalVolumeRoIExtractor', xy_range=(-5.0, 5.0), z_ran
 # (weights e^sigma) favours the less certain estimate and is kept as fusion='paper'.
 refine_head = dict(type='RecurrentRefineHead', block_channels=(256, 256, 256, 64, 64, 64),
                    mlp_channels=(256, 128, 64), fusion='softmax_neg_sigma')
+# The CPU-sized refinement of the synthetic DORT configs, tuned there for a budget of minutes
+# (../dort_bevdepth_r18_synthetic.py says why each setting): two 32-channel blocks, the beta-NLL
+# Laplacian with yaw left out and velocity at 0.2, one net for the BEV centre and one for the rest.
+synthetic_refine_head = dict(type='RecurrentRefineHead', block_channels=(32, 32),
+                             mlp_channels=(128, 64, 32), fusion='softmax_neg_sigma',
+                             loss_refine=dict(type='LaplacianLoss', beta=1.0,
+                                              attribute_weights=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.2, 0.2)),
+                             attribute_groups=((0, 1), (2, 3, 4, 5, 6, 7, 8)))
 # Training-proposal augmentation: ground truth with the errors of a monocular detector (0.5 m +
 # 5 % of the distance along the camera ray, 0.2 m in BEV, 0.5 m/s), 10 % dropped, 10 % false boxes.
 noisy_gt = dict(type='NoisyGTProposals', center_std=0.2, depth_std=0.5, depth_rel_std=0.05,
