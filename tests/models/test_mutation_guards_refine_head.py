@@ -217,12 +217,13 @@ def test_pooling_sets_what_the_mlp_sees(device):
     assert [m.out_features for m in flat.mlp if isinstance(m, torch.nn.Linear)] == [8, 8, 8]
     assert flat.out.out_features == 18
     # Height is averaged first: permuting the Z layers changes nothing.
+    torch.manual_seed(0)  # unit-normal weights give outputs of ~100: compare relative to them
     vol = torch.rand(2, 3, 4, 3, 5).to(device)
     with torch.no_grad():
         for p in flat.parameters():
             p.normal_()  # on the CPU: the same weights on every device
         flat.to(device).eval()
-        assert torch.allclose(flat(vol)[0], flat(vol.flip(2))[0], atol=1e-5)
+        assert torch.allclose(flat(vol)[0], flat(vol.flip(2))[0], rtol=1e-5, atol=1e-5)
         assert not torch.allclose(flat(vol)[0], flat(vol.flip(3))[0], atol=1e-3)
     with pytest.raises(ValueError, match="pooling must be one of"):
         RefineNet(3, pooling="max")

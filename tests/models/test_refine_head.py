@@ -89,6 +89,44 @@ def tiny_head(**kw):
     return RecurrentRefineHead(in_channels=4, block_channels=(8, 8, 4), mlp_channels=(16, 16, 8), **kw)
 
 
+def test_coder_residuals_in_turned_axes(device):
+    coder = BoxResidualCoder()
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 2, device=device)
+    targets = boxes.clone()
+    targets[:, 1] += 0.7      # 0.7 m along reference y
+    targets[:, 7] += 2.0      # 2 m/s faster along reference x
+    yaw = torch.tensor([0.0, math.pi / 2], device=device)
+    enc = coder.encode(boxes, targets, yaw).cpu()
+    # Axes turned by 90 degrees: reference y is their x, reference x is their -y.
+    assert torch.allclose(enc[0, [0, 1, 7, 8]], torch.tensor([0.0, 0.7, 2.0, 0.0]), atol=1e-6)
+    assert torch.allclose(enc[1, [0, 1, 7, 8]], torch.tensor([0.7, 0.0, 0.0, -2.0]), atol=1e-6)
+    assert torch.allclose(enc[:, [2, 3, 4, 5, 6]], coder.encode(boxes, targets)[:, [2, 3, 4, 5, 6]].cpu())
+    assert torch.allclose(coder.decode(boxes, enc.to(device), yaw), targets, atol=1e-5)
+
+
+def test_head_predicts_in_the_axes_it_is_given(device):
+    # The same net output decoded in axes turned by 90 degrees moves the box along reference y.
+    head = tiny_head().to(device)
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]], device=device)
+    vols = torch.rand(1, 2, 4, 3, 5, 5).to(device)
+    dt, valid = torch.tensor([[0.0, 0.5]], device=device), torch.ones(1, 2, dtype=torch.bool, device=device)
+    plain, its = head(boxes, lambda b: vols, dt, valid, num_iters=1)
+    turned, its_t = head(boxes, lambda b: vols, dt, valid, num_iters=1,
+                         axes_of=lambda b: torch.full((len(b),), math.pi / 2, device=device))
+    d, dt_ = (plain - boxes)[0].detach().cpu(), (turned - boxes)[0].detach().cpu()
+    assert torch.allclose(dt_[[0, 1]], torch.stack([-d[1], d[0]]), atol=1e-5)
+    assert torch.allclose(dt_[2:7], d[2:7], atol=1e-6)
+    assert its[0]["axes_yaw"] is None and its_t[0]["axes_yaw"].tolist() == pytest.approx([math.pi / 2])
+    # The loss encodes the targets in the same axes: a target along the turned x is a zero y residual.
+    target = boxes.clone()
+    target[:, 1] += 1.0
+    loss_turned = head.loss(its_t, target, torch.ones(1, dtype=torch.bool, device=device))["loss_refine"]
+    expected = head.loss_refine(its_t[0]["residuals"], its_t[0]["log_sigma"],
+                                head.coder.encode(boxes, target, its_t[0]["axes_yaw"])[:, None].expand(1, 2, 9),
+                                its_t[0]["mask"])
+    assert torch.allclose(loss_turned, expected)
+
+
 def test_head_shapes_and_recurrence(device):
     head = tiny_head().to(device)
     boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 3, device=device)

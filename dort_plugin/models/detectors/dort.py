@@ -263,9 +263,12 @@ class DORT(BaseDetector):
         frustum, batch = self._frames_used(fr["frustum"], batch)
         extract = lambda b: self.roi_extractor(b, batch_idx, frustum, batch, fr["depth_bins"],  # noqa: E731
                                                fr["stride"], gt_velocity=gt_velocity)[0]
+        # A volume turned to its camera (or heading) predicts residuals in its own axes.
+        axes_of = None if self.roi_extractor.axes == "ego" else \
+            (lambda b: self.roi_extractor.grid_yaw(b, batch["cam2ref"][batch_idx, 0]))  # noqa: E731
         time_offsets = batch["time_offsets"].to(boxes)[batch_idx]
         frame_valid = batch["frame_valid"].to(boxes.device)[batch_idx]
-        return self.refine_head(boxes, extract, time_offsets, frame_valid, self.num_iters)
+        return self.refine_head(boxes, extract, time_offsets, frame_valid, self.num_iters, axes_of)
 
     def loss(self, batch: dict, feats: dict | None = None) -> dict:
         feats = feats or self.extract_feat(batch)

@@ -82,16 +82,17 @@ class RecurrentRefineHead(nn.Module):
             parts.append(F.cosine_similarity(current, volumes, dim=2, eps=1e-6)[:, :, None])
         return torch.cat(parts, dim=2).flatten(0, 1)
 
-    def refine_once(self, boxes, volumes, time_offsets, frame_valid):
-        """One iteration: per-frame residuals and log σ (R, T, 9), and the fused update."""
+    def refine_once(self, boxes, volumes, time_offsets, frame_valid, axes_yaw=None):
+        """One iteration: per-frame residuals and log σ (R, T, 9), and the fused update
+        (residuals in the volumes' axes, turned by ``axes_yaw`` (R,) from the reference frame's)."""
         R, T = volumes.shape[:2]
         residuals, log_sigma = self.net(self.cost_volumes(volumes, time_offsets))
         code = self.coder.code_size
         residuals, log_sigma = residuals.view(R, T, code), log_sigma.view(R, T, code)
         fused = fuse_estimates(residuals, log_sigma, frame_valid, self.fusion)
-        return residuals, log_sigma, self.coder.decode(boxes, fused)
+        return residuals, log_sigma, self.coder.decode(boxes, fused, axes_yaw)
 
-    def forward(self, boxes, extract, time_offsets, frame_valid, num_iters: int = 3):
+    def forward(self, boxes, extract, time_offsets, frame_valid, num_iters: int = 3, axes_of=None):
         """Refines boxes ``num_iters`` times.
 
         Args:
@@ -100,10 +101,15 @@ class RecurrentRefineHead(nn.Module):
                 this batch's frustum and matrices).
             time_offsets: (R, T) seconds from each frame to the current one.
             frame_valid: (R, T) bool.
+            num_iters: refinement iterations.
+            axes_of: optional ``boxes (R, 9) -> (R,)`` heading of each box's volume axes (the
+                extractor's ``grid_yaw``); the BEV position and velocity residuals are then
+                predicted in those axes. None: the volumes are in the reference frame's axes.
 
         Returns:
             final boxes (R, 9) and a list of per-iteration dicts (``boxes`` the iteration started
-            from, ``residuals``, ``log_sigma`` (R, T, 9), ``mask`` (R, T, 9), ``refined``).
+            from, ``residuals``, ``log_sigma`` (R, T, 9), ``mask`` (R, T, 9), ``refined``,
+            ``axes_yaw`` (R,) or None).
         """
         iterations = []
         if boxes.shape[0] == 0:  # a batch without proposals: nothing to refine
@@ -112,9 +118,10 @@ class RecurrentRefineHead(nn.Module):
         frame_valid[:, 0] = True  # the current frame's own estimate always exists
         for _ in range(num_iters):
             volumes = extract(boxes)
-            residuals, log_sigma, refined = self.refine_once(boxes, volumes, time_offsets, frame_valid)
+            axes_yaw = None if axes_of is None else axes_of(boxes)
+            residuals, log_sigma, refined = self.refine_once(boxes, volumes, time_offsets, frame_valid, axes_yaw)
             iterations.append(dict(boxes=boxes, residuals=residuals, log_sigma=log_sigma, refined=refined,
-                                   mask=frame_valid[..., None].expand_as(residuals)))
+                                   mask=frame_valid[..., None].expand_as(residuals), axes_yaw=axes_yaw))
             boxes = refined.detach()
         return boxes, iterations
 
@@ -144,6 +151,9 @@ class RecurrentRefineHead(nn.Module):
         loss = 0.0
         for it in iterations:
             residuals = it["residuals"][matched]
-            encoded = self.coder.encode(it["boxes"][matched], target)[:, None].expand_as(residuals)
+            axes_yaw = it.get("axes_yaw")
+            encoded = self.coder.encode(it["boxes"][matched], target,
+                                        None if axes_yaw is None else axes_yaw[matched])
+            encoded = encoded[:, None].expand_as(residuals)
             loss = loss + self.loss_refine(residuals, it["log_sigma"][matched], encoded, it["mask"][matched])
         return {"loss_refine": loss}

@@ -97,18 +97,25 @@ class LocalVolumeRoIExtractor(nn.Module):
     def num_points(self) -> int:
         return self.offsets.shape[0]
 
-    def grid_points(self, boxes: torch.Tensor, cam2ref: torch.Tensor | None = None) -> torch.Tensor:
-        """Grid points (R, P, 3) in the reference frame of boxes (R, 9); ``axes='camera'`` needs
-        each box's current cameras ``cam2ref`` (R, N, 4, 4)."""
-        offsets = self.offsets.to(boxes)
+    def grid_yaw(self, boxes: torch.Tensor, cam2ref: torch.Tensor | None = None) -> torch.Tensor | None:
+        """Heading (R,) of each box's grid axes in the reference frame, or None for ``axes='ego'``
+        (the reference frame's own axes). ``axes='camera'`` needs each box's current cameras
+        ``cam2ref`` (R, N, 4, 4)."""
         if self.axes == "ego":
-            return boxes[:, None, :3] + offsets
+            return None
         if self.axes == "camera":
             if cam2ref is None:
                 raise ValueError("LocalVolumeRoIExtractor(axes='camera') needs the cameras (cam2ref)")
-            heading = best_camera_yaw(boxes[:, :3], cam2ref.to(boxes))
-        else:
-            heading = boxes[:, 6]
+            return best_camera_yaw(boxes[:, :3], cam2ref.to(boxes))
+        return boxes[:, 6]
+
+    def grid_points(self, boxes: torch.Tensor, cam2ref: torch.Tensor | None = None) -> torch.Tensor:
+        """Grid points (R, P, 3) in the reference frame of boxes (R, 9), in the axes of
+        :meth:`grid_yaw`."""
+        offsets = self.offsets.to(boxes)
+        heading = self.grid_yaw(boxes, cam2ref)
+        if heading is None:
+            return boxes[:, None, :3] + offsets
         cos, sin = heading.cos()[:, None], heading.sin()[:, None]                   # (R, 1)
         ox, oy, oz = offsets[None, :, 0], offsets[None, :, 1], offsets[None, :, 2]  # (1, P)
         offsets = torch.stack([ox * cos - oy * sin, ox * sin + oy * cos, oz.expand(len(boxes), -1)], -1)
