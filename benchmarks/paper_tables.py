@@ -17,6 +17,9 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
      trained with 3; 0 is the proposals).
    * Tracking: every row carries AMOTA, AMOTP and recall of the same tracker fed the detector's
      boxes or DORT's refined boxes and velocities.
+   * Motion at test time (a probe the paper does not have): the ``pred`` and ``gt`` models
+     evaluated with another object motion, and with their current frame only, which shows whether
+     a model reads its past frame at all and whether a better warp of it would help.
 3. Where ours differs from the paper (docs/paper_vs_ours.md), each option of ``ABLATIONS`` is
    trained like ``pred`` with the same seeds and compared with it: the camera-aligned grid, cells of
    exactly 0.8 m, a 3D RefineNet block, a larger class-aware assignment radius, and joint
@@ -81,7 +84,19 @@ ABLATIONS = {
     "wide_assignment": {"model.assigner.max_distance": WIDE_RADII},
     "joint": {"model.freeze_proposal_detector": False, "model.cache_detector_outputs": False},
 }
+# Joint fine-tuning trains the detector again (no cache, about 3x a frozen run): measured once, with
+# the first seed, as the issue asks; its comparison then has no standard error.
+ABLATION_SEEDS = {"joint": 1}
 ABLATION_METRICS = (("mATE_moving", -1), ("mATE", -1), ("NDS", +1))
+# Does the model read the past frame, and does a better warp of it help? Each trained variant
+# evaluated with another object motion at test time, or with the current frame only (its past
+# frames dropped: the per-frame estimate of the current one alone). (trained, test) pairs.
+TEST_TIME = {"static": {"model.roi_extractor.motion": "static"},
+             "pred": {"model.roi_extractor.motion": "pred"},
+             "gt": {"model.roi_extractor.motion": "gt"},
+             "current_only": {"model.num_frames": 1}}
+TEST_TIME_PAIRS = (("pred", "static"), ("pred", "gt"), ("pred", "current_only"),
+                   ("gt", "pred"), ("gt", "current_only"))
 FIG5_VARIANTS = ("pred", "static")
 FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
@@ -95,6 +110,13 @@ COMPARISONS = [
     ("table4.pgd", "dort", "local_volume", "NDS", +1),
     ("table4.bevdepth", "dort", "proposal", "NDS", +1),
     ("table4.bevdepth", "dort", "proposal", "AMOTA", +1),
+    # The test-time probe: the trained model's own motion against another one, and against its
+    # current frame alone (does the past frame help the model that was trained with it?).
+    ("test_time.pred", "gt", "pred", "mATE_moving", -1),
+    ("test_time.pred", "pred", "static", "mATE_moving", -1),
+    ("test_time.pred", "pred", "current_only", "mATE_moving", -1),
+    ("test_time.gt", "gt", "pred", "mATE_moving", -1),
+    ("test_time.gt", "gt", "current_only", "mATE_moving", -1),
 ]
 
 
@@ -195,16 +217,31 @@ def train_and_evaluate(stages: Stages, cfg, detector: str, variant: str, seed: i
     return stages.run(f"{detector}_{variant}_seed{seed}", spec, run), ckpt
 
 
-def evaluate_after_iterations(stages: Stages, cfg, ckpt, name: str, num_iters: int) -> dict:
-    """The metrics of a trained DORT evaluated with ``num_iters`` refinement iterations."""
+def evaluate_with(stages: Stages, cfg, ckpt, stage: str, out_name: str, overrides: dict, spec: dict) -> dict:
+    """The metrics of a trained DORT evaluated with ``overrides`` of its config (into
+    ``<work_dir>/<out_name>``), kept as the stage ``stage``."""
     def run():
         c = copy.deepcopy(cfg)
-        c.merge_from_dict({"model.num_iters": num_iters})
-        out = Path(cfg.work_dir) / f"iters_{num_iters}"
+        c.merge_from_dict(overrides)
+        if c.model.roi_extractor.get("motion") == "gt":
+            with_gt_annotations(c)
+        out = Path(cfg.work_dir) / out_name
         out.mkdir(parents=True, exist_ok=True)
         return row_of(demo.evaluate_stage(c, ckpt, out, progress=False))
 
-    return stages.run(f"{name}_iters{num_iters}", dict(num_iters=num_iters, ckpt=version_of(ckpt)), run)
+    return stages.run(stage, dict(spec, ckpt=version_of(ckpt)), run)
+
+
+def evaluate_after_iterations(stages: Stages, cfg, ckpt, name: str, num_iters: int) -> dict:
+    """The metrics of a trained DORT evaluated with ``num_iters`` refinement iterations."""
+    return evaluate_with(stages, cfg, ckpt, f"{name}_iters{num_iters}", f"iters_{num_iters}",
+                         {"model.num_iters": num_iters}, dict(num_iters=num_iters))
+
+
+def evaluate_test_time(stages: Stages, cfg, ckpt, name: str, test: str) -> dict:
+    """The metrics of a trained DORT evaluated with the test-time setting ``TEST_TIME[test]``."""
+    return evaluate_with(stages, cfg, ckpt, f"{name}_test_{test}", f"test_{test}", TEST_TIME[test],
+                         dict(test=TEST_TIME[test]))
 
 
 def digest(cfg) -> str:
@@ -275,6 +312,13 @@ def markdown(result: dict) -> str:
         for k, r in per_iter.items():
             lines.append(f"| {motion} | {k} | " + " | ".join(fmt(r[c]) for c in ("mATE", "mATE_moving", "mAVE", "NDS"))
                          + " |")
+    if "test_time" in result:
+        lines += ["", "**Motion at test time (each trained variant evaluated with another motion, or with "
+                  "its current frame only)**", "", "| trained | test | " + " | ".join(cols) + " |",
+                  "| --- | --- |" + " --- |" * len(cols)]
+        for trained, tests in result["test_time"].items():
+            for test, r in tests.items():
+                lines.append(f"| {trained} | {test} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
     lines += ["", "**Comparisons (paired over seeds)**", "",
               "| comparison | metric | mean difference ± SE | holds at 2 SE |", "| --- | --- | --- | --- |"]
     for c in result["comparisons"]:
@@ -288,8 +332,9 @@ def markdown(result: dict) -> str:
         lines += ["", "| option vs `pred` | metric | mean difference ± SE | better at 2 SE |",
                   "| --- | --- | --- | --- |"]
         for c in result["ablation_comparisons"]:
+            spread = f"± {c['se']:.4f}" if c["n"] > 1 else "(1 seed: no SE)"
             lines.append(f"| {c['ablation']} ({c['better']} is better) | {c['metric']} | "
-                         f"{c['mean']:+.4f} ± {c['se']:.4f} | {'yes' if c['holds_2se'] else 'no'} |")
+                         f"{c['mean']:+.4f} {spread} | {'yes' if c['holds_2se'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -331,8 +376,13 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
                 seeds_rows.append(evaluate_after_iterations(stages, cfg, ckpt, f"bevdepth_{variant}_seed{seed}", k))
             per_iter[str(k)] = per_seed(seeds_rows)
         fig5[variant] = per_iter
-    tables = dict(table5=table5, table4=table4)
-    result = dict(table5=table5, table4=table4, fig5=fig5, comparisons=comparisons(tables),
+    test_time = {}
+    for trained, test in TEST_TIME_PAIRS:
+        runs = [evaluate_test_time(stages, *checkpoints[("bevdepth", trained, seed)],
+                                   f"bevdepth_{trained}_seed{seed}", test) for seed in args.seeds]
+        test_time.setdefault(trained, {trained: table5[trained]})[test] = per_seed(runs)
+    tables = dict(table5=table5, table4=table4, test_time=test_time)
+    result = dict(table5=table5, table4=table4, fig5=fig5, test_time=test_time, comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
@@ -344,16 +394,16 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
         ablations = {"pred": table5["pred"]}
         for name in args.ablations:
             runs = []
-            for seed in args.seeds:
+            for seed in args.seeds[:ABLATION_SEEDS.get(name)]:
                 print(f"[paper_tables] ablation {name} seed {seed}", flush=True)
                 cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters)
                 runs.append(train_and_evaluate(stages, cfg, "bevdepth", f"ablation_{name}", seed, args.dort_iters)[0])
             ablations[name] = per_seed(runs)
         result["ablations"] = ablations
-        result["ablation_comparisons"] = [
+        result["ablation_comparisons"] = [   # paired with `pred` of the same seeds
             dict(ablation=name, metric=m, better="lower" if sign < 0 else "higher", **d, holds_2se=holds(d, sign))
             for name in args.ablations for m, sign in ABLATION_METRICS
-            for d in [paired_difference(ablations[name][m], ablations["pred"][m])]]
+            for d in [paired_difference(ablations[name][m], ablations["pred"][m][:len(ablations[name][m])])]]
         result["meta"].update(wall_minutes=(time.time() - start) / 60, stage_minutes=stages.seconds / 60,
                               untimed_stages=stages.untimed)
         write(result, out, start)

@@ -21,6 +21,13 @@ BEVDepth-style checkpoint, with nothing trained:
    200 Adam steps of 128 proposals, with an L1 loss and with the Laplacian loss at β = 0 (the
    paper's Eq. 8) and β = 1 (β-NLL): how far the head's architecture and loss get when examples are
    cheap, and which loss learns (docs/results.md, "What made the refinement learn").
+4. **Temporal signal.** The same fit (L1, ``--temporal-steps`` steps, ``--seeds``) from the past
+   frame's cost volume ``[V_0, V_-1, Δt]`` with the past volume sampled under each object motion
+   (``static``: ego motion only; ``pred``: the proposal's velocity, as DORT's first iteration;
+   ``gt``: the matched ground truth's) against the current frame's own ``[V_0, V_0, 0]``
+   (``current_only``): val centre error over all and over moving (> 0.5 m/s) proposals, with the
+   paired differences over seeds. It asks whether a past frame holds anything the current one
+   lacks once the head is fitted long enough, and how much of it a warp by each motion keeps.
 
     python benchmarks/probe_frustum_signal.py --checkpoint work_dirs/demo/detector/latest.pth
 
@@ -80,14 +87,53 @@ def depth_at_objects(model, batch, feats) -> list:
     return out
 
 
-def matched_volumes(model, batch, feats):
-    """Current-frame BEV volume (M, C, Y, X) and BEV centre error (M, 2) of matched proposals."""
+MOTIONS = ("static", "pred", "gt")
+
+
+def matched_volumes(model, batch, feats) -> dict:
+    """Matched proposals' BEV volumes (averaged over height) and BEV centre errors.
+
+    Returns:
+        ``current`` (M, C, Y, X), the current frame's volume; ``past`` {motion: (M, C, Y, X)}, the
+        first past frame's volume sampled under each of ``MOTIONS`` (absent with one frame);
+        ``dt`` (M,) its time offset (s); ``error`` (M, 2) the centre error; ``speed`` (M,) the
+        matched ground truth's speed (m/s).
+    """
     props = model.get_proposals(batch, feats, training=False)
     boxes, labels, batch_idx, _ = model.select_proposals(props)
     targets, matched = model.assign_targets(boxes, labels, batch_idx, batch)
     fr = feats["dort_frustum"]
-    volumes, _ = model.roi_extractor(boxes, batch_idx, fr["frustum"], batch, fr["depth_bins"], fr["stride"])
-    return volumes[matched, 0].mean(2), targets[matched, :2] - boxes[matched, :2]
+    extractor, own_motion = model.roi_extractor, model.roi_extractor.motion
+    past = {}
+    try:
+        for motion in MOTIONS:
+            extractor.motion = motion
+            volumes, _ = extractor(boxes, batch_idx, fr["frustum"], batch, fr["depth_bins"], fr["stride"],
+                                   gt_velocity=targets[:, 7:9])
+            volumes = volumes[matched].mean(3)                                  # (M, T, C, Y, X)
+            if volumes.shape[1] > 1:
+                past[motion] = volumes[:, 1]
+    finally:
+        extractor.motion = own_motion
+    dt = batch["time_offsets"].to(boxes)[batch_idx][matched]
+    return dict(current=volumes[:, 0], past=past, dt=dt[:, 1] if dt.shape[1] > 1 else dt[:, 0],
+                error=targets[matched, :2] - boxes[matched, :2], speed=targets[matched, 7:9].norm(dim=1))
+
+
+def concat_sets(parts: list) -> dict:
+    """One :func:`matched_volumes` dict (float32) from a list of them."""
+    cat = lambda key: torch.cat([p[key] for p in parts]).float()  # noqa: E731
+    return dict(current=cat("current"), dt=cat("dt"), error=cat("error"), speed=cat("speed"),
+                past={m: torch.cat([p["past"][m] for p in parts]).float() for m in parts[0]["past"]})
+
+
+def cost_of(current, past=None, dt=None):
+    """Cost volumes (M, 2C + 1, 1, Y, X) of DORT's head: ``[V_0, V_t, Δt]``; the current frame's own
+    ``[V_0, V_0, 0]`` without ``past``."""
+    if past is None:
+        past, dt = current, current.new_zeros(len(current))
+    dt = dt[:, None, None, None].expand(-1, 1, *current.shape[2:])
+    return torch.cat([current, past, dt.to(current)], 1)[:, :, None]
 
 
 def ridge_readout(x_train, y_train, x_val, y_val, lam: float) -> dict:
@@ -101,22 +147,24 @@ def ridge_readout(x_train, y_train, x_val, y_val, lam: float) -> dict:
                 centre_error_after=float((pred - y_val).norm(dim=1).mean()))
 
 
-def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float = 0.0, steps: int = 200,
-                   batch_size: int = 128, lr: float = 1e-3, seed: int = 0) -> dict:
-    """Fits a copy of ``net`` (RefineNet) to the BEV centre errors from the cost volumes ``[V, V, 0]``
-    of BEV volumes (M, C, Y, X); ``loss`` is ``'l1'`` or ``'laplacian'`` (with ``beta``)."""
+def fit_refine_net(net, train: tuple, y_train, val: tuple, y_val, loss: str, beta: float = 0.0,
+                   steps: int = 200, batch_size: int = 128, lr: float = 1e-3, seed: int = 0) -> dict:
+    """Fits a copy of ``net`` (RefineNet) to the BEV centre errors (M, 2) from cost volumes
+    :func:`cost_of` ``(*train)`` / ``(*val)``, built per batch; ``loss`` is ``'l1'`` or
+    ``'laplacian'`` (with ``beta``). Returns the val errors before and after, and the per-proposal
+    errors after (``errors``)."""
     from dort_plugin.models.losses import LaplacianLoss
     laplacian_loss = LaplacianLoss(beta=beta)
 
-    def cost(x):  # (M, C, Y, X) -> (M, 2C + 1, 1, Y, X), the current frame's own cost volume
-        return torch.cat([x, x, x.new_zeros(x.shape[0], 1, *x.shape[2:])], 1)[:, :, None]
+    def cost(parts, idx=None):
+        return cost_of(*[None if t is None else (t if idx is None else t[idx]) for t in parts])
 
     torch.manual_seed(seed)
     net = copy.deepcopy(net).train()
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-2)
     for _ in range(steps):
-        idx = torch.randint(len(x_train), (batch_size,))
-        residuals, log_sigma = net(cost(x_train[idx]))
+        idx = torch.randint(len(y_train), (batch_size,))
+        residuals, log_sigma = net(cost(train, idx))
         target = y_train[idx]
         if loss == "l1":
             value = (residuals[:, :2] - target).abs().sum(1).mean()
@@ -127,10 +175,36 @@ def fit_refine_net(net, x_train, y_train, x_val, y_val, loss: str, beta: float =
         opt.step()
     net.eval()
     with torch.no_grad():
-        pred = net(cost(x_val))[0][:, :2]
+        errors = (y_val - net(cost(val))[0][:, :2]).norm(dim=1)
     return dict(loss=loss, beta=beta, steps=steps, batch_size=batch_size,
-                centre_error_before=float(y_val.norm(dim=1).mean()),
-                centre_error_after=float((y_val - pred).norm(dim=1).mean()))
+                centre_error_before=float(y_val.norm(dim=1).mean()), centre_error_after=float(errors.mean()),
+                errors=errors)
+
+
+def temporal_signal(net, train: dict, val: dict, seeds, steps: int, batch_size: int = 128) -> dict:
+    """Probe 4: the L1 fit from the current frame alone and from the past frame under each motion,
+    per seed; val centre errors over all and over moving proposals, and paired differences."""
+    from dort_plugin.analysis.statistics import mean_std, paired_difference
+
+    inputs = {"current_only": lambda s: (s["current"], None, None)}
+    inputs.update({m: (lambda s, m=m: (s["current"], s["past"][m], s["dt"])) for m in train["past"]})
+    moving = val["speed"] > demo.MOVING_SPEED
+    rows = {}
+    for name, parts in inputs.items():
+        runs = [fit_refine_net(net, parts(train), train["error"], parts(val), val["error"], "l1",
+                               steps=steps, batch_size=batch_size, seed=seed) for seed in seeds]
+        rows[name] = dict(all=[r["centre_error_after"] for r in runs],
+                          moving=[float(r["errors"][moving].mean()) for r in runs])
+    pairs = [("gt", "current_only"), ("pred", "current_only"), ("static", "current_only"), ("pred", "static"),
+             ("gt", "pred")]
+    diffs = [dict(a=a, b=b, subset=sub, **paired_difference(rows[a][sub], rows[b][sub]))
+             for a, b in pairs if a in rows and b in rows for sub in ("all", "moving")]
+    return dict(steps=steps, seeds=list(seeds), val_proposals=len(moving), val_moving=int(moving.sum()),
+                before=dict(all=float(val["error"].norm(dim=1).mean()),
+                            moving=float(val["error"][moving].norm(dim=1).mean())),
+                rows={k: dict(v, all_mean=mean_std(v["all"]), moving_mean=mean_std(v["moving"]))
+                      for k, v in rows.items()},
+                differences=diffs)
 
 
 # An untrained detector's proposals rarely lie within DORT's 2 m of a ground truth: the smoke modes
@@ -165,6 +239,8 @@ def main() -> None:
     parser.add_argument("--train-batches", type=int, default=80)
     parser.add_argument("--val-batches", type=int, default=20)
     parser.add_argument("--work-dir", default="work_dirs/probe_frustum_signal")
+    parser.add_argument("--temporal-steps", type=int, default=1000, help="fitting steps of probe 4")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of probe 4's fits")
     parser.add_argument("--out", help="write the figures as JSON here")
     parser.add_argument("--smoke", action="store_true",
                         help="an untrained detector on a tiny generated dataset, to check that it runs")
@@ -176,7 +252,7 @@ def main() -> None:
         if args.smoke:
             root, _, args.checkpoint = smoke_setup(tmp)
             args.root, args.work_dir = str(root), str(Path(tmp) / "probe")
-            args.train_batches, args.val_batches = 2, 1
+            args.train_batches, args.val_batches, args.temporal_steps, args.seeds = 2, 1, 2, [0, 1]
             fit_options, cfg_options = dict(steps=2, batch_size=8), SMOKE_CFG_OPTIONS
         probe(args, fit_options, cfg_options)
 
@@ -190,25 +266,26 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
     det_cfg = demo.detector_config(root, args.work_dir, 1)
     cfg = demo.dort_config(det_cfg, args.checkpoint, "pred", args.work_dir, 1)
     cfg.merge_from_dict({"model.cache_detector_outputs": False, "model.cache_dir": None, **cfg_options})
+    for t in cfg.train_dataloader.dataset.pipeline:  # the detector runs here: it needs the images that
+        if t["type"] == "LoadMultiViewImages":       # DORT's config drops once its cache is complete
+            t["with_images"] = True
     runner = Runner(cfg, work_dir=cfg.work_dir, progress=False)
     model = runner.model.eval()
 
     depth_rows, sets = [], {}
     with torch.no_grad():
         for split, limit in (("train", args.train_batches), ("val", args.val_batches)):
-            xs, ys = [], []
+            parts = []
             for batch in batches(runner, cfg, split, limit):
                 feats = model.extract_feat(batch)
                 if split == "val":
                     depth_rows += depth_at_objects(model, batch, feats)
-                x, y = matched_volumes(model, batch, feats)
-                xs.append(x)
-                ys.append(y)
-            if not xs:
+                parts.append(matched_volumes(model, batch, feats))
+            if not parts:
                 raise SystemExit(f"probe_frustum_signal: the {split} split of {root} gave no batch")
-            sets[split] = (torch.cat(xs).double(), torch.cat(ys).double())
+            sets[split] = concat_sets(parts)
 
-    depth, readout, fits = None, [], []
+    depth, readout, fits, temporal = None, [], [], None
     if depth_rows:
         err = torch.tensor(depth_rows)
         depth = dict(boxes=len(err), mode_error_median=float(err[:, 0].abs().median()),
@@ -222,19 +299,23 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
     else:
         print("depth at val objects: skipped, no val ground-truth centre lies in a camera within the frustum's "
               "depth range")
-    counts = {k: len(x) for k, (x, _) in sets.items()}
+    counts = {k: len(v["error"]) for k, v in sets.items()}
     if min(counts.values()) == 0:
         print(f"ridge read-out and RefineNet fits: skipped, {counts['train']} train / {counts['val']} val "
               f"proposals matched a ground truth (within {model.assigner.max_distance} m, same class); "
               "is the detector trained?")
     else:
-        flat = {k: (x.flatten(1), y) for k, (x, y) in sets.items()}
-        readout = [ridge_readout(*flat["train"], *flat["val"], lam) for lam in (10.0, 100.0, 1000.0)]
-        fits = [fit_refine_net(model.refine_head.net, *[t.float() for t in sets["train"] + sets["val"]], loss,
-                               beta, **fit_options)
+        train, val = sets["train"], sets["val"]
+        readout = [ridge_readout(train["current"].flatten(1).double(), train["error"].double(),
+                                 val["current"].flatten(1).double(), val["error"].double(), lam)
+                   for lam in (10.0, 100.0, 1000.0)]
+        fits = [fit_refine_net(model.refine_head.net, (train["current"], None, None), train["error"],
+                               (val["current"], None, None), val["error"], loss, beta, **fit_options)
                 for loss, beta in (("l1", 0.0), ("laplacian", 0.0), ("laplacian", 1.0))]
+        for r in fits:
+            r.pop("errors")
         print(f"ridge read-out of the BEV centre error ({counts['train']} train / {counts['val']} val "
-              f"matched proposals, {flat['train'][0].shape[1]} features):")
+              f"matched proposals, {train['current'][0].numel()} features):")
         for r in readout:
             print(f"  lambda {r['lam']:>6.0f}: val R^2 x {r['r2_x']:+.3f} y {r['r2_y']:+.3f}; centre error "
                   f"{r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
@@ -243,10 +324,28 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
         for r in fits:
             name = "L1" if r["loss"] == "l1" else f"Laplacian beta={r['beta']:g}"
             print(f"  {name:<20} val centre error {r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
+        if train["past"]:
+            temporal = temporal_signal(model.refine_head.net, train, val, args.seeds, args.temporal_steps,
+                                       fit_options.get("batch_size", 128))
+            print_temporal(temporal)
+        else:
+            print("temporal signal: skipped, the config has one frame")
     if args.out:
         with open(args.out, "w") as f:
-            json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout, refine_net_fits=fits), f,
-                      indent=2)
+            json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout, refine_net_fits=fits,
+                           temporal_signal=temporal), f, indent=2)
+
+
+def print_temporal(t: dict) -> None:
+    print(f"temporal signal: RefineNet fitted alone (L1, {t['steps']} steps, seeds {t['seeds']}) from the "
+          f"current frame or the past frame warped by each motion; val centre error (m), "
+          f"{t['val_proposals']} proposals ({t['val_moving']} moving), before "
+          f"{t['before']['all']:.3f} / {t['before']['moving']:.3f}:")
+    for name, r in t["rows"].items():
+        a, m = r["all_mean"], r["moving_mean"]
+        print(f"  {name:<13} all {a['mean']:.3f} ± {a['std']:.3f}   moving {m['mean']:.3f} ± {m['std']:.3f}")
+    for d in t["differences"]:
+        print(f"  {d['a']} - {d['b']} ({d['subset']}): {d['mean']:+.4f} ± {d['se']:.4f} (paired over seeds)")
 
 
 if __name__ == "__main__":
