@@ -184,6 +184,26 @@ def train_detector(stages: Stages, name: str, root, work: Path, iters: int) -> t
     return det_cfg, ckpt, row
 
 
+def continued_detector(stages: Stages, det_cfg, det_ckpt, work: Path, iters: int) -> tuple:
+    """Joint fine-tuning's control: the frozen detector trained alone ``iters`` more iterations (its
+    own losses and augmented pipeline, DORT's optimiser and schedule), as long as the joint run
+    trains it; its config, checkpoint and evaluated row."""
+    cfg = copy.deepcopy(det_cfg)
+    cfg.work_dir, cfg.load_from = str(work / "bevdepth" / "detector_continued"), str(det_ckpt)
+    cfg.merge_from_dict(demo.schedule_options(iters, None))
+    cfg.optim_wrapper = copy.deepcopy(demo.DORT_OPTIM_WRAPPER)
+    cfg.param_scheduler = copy.deepcopy(demo.DORT_PARAM_SCHEDULER)
+    ckpt = Path(cfg.work_dir) / "latest.pth"
+
+    def train():
+        demo.train_stage(cfg, seed=0, progress=False)
+        shutil.rmtree(demo.detector_cache_dir(ckpt), ignore_errors=True)  # outputs of an older detector
+        return row_of(demo.evaluate_stage(cfg, ckpt, cfg.work_dir, progress=False))
+
+    spec = dict(iters=iters, detector=version_of(det_ckpt), config=digest(cfg))
+    return cfg, ckpt, stages.run("bevdepth_detector_continued", spec, train)
+
+
 def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: int, work: Path, iters: int):
     motion, overrides = VARIANTS[(detector, variant)]
     cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / detector / f"{variant}_seed{seed}", iters,
@@ -329,7 +349,9 @@ def markdown(result: dict) -> str:
                   head, sep]
         for v, r in result["ablations"].items():
             lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
-        lines += ["", "| option vs `pred` | metric | mean difference ± SE | better at 2 SE |",
+        lines += ["", "| option vs `pred` (`joint_control`: DORT `pred` around `detector_continued`, the "
+                  "detector trained alone as long as `joint` trains it) | metric | mean difference ± SE | "
+                  "better at 2 SE |",
                   "| --- | --- | --- | --- |"]
         for c in result["ablation_comparisons"]:
             spread = f"± {c['se']:.4f}" if c["n"] > 1 else "(1 seed: no SE)"
@@ -399,11 +421,27 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
                 cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters)
                 runs.append(train_and_evaluate(stages, cfg, "bevdepth", f"ablation_{name}", seed, args.dort_iters)[0])
             ablations[name] = per_seed(runs)
+        if "joint" in args.ablations:
+            # The control: DORT `pred`, frozen, around the detector trained alone as long as joint trains it.
+            cont_cfg, cont_ckpt, cont_row = continued_detector(stages, det_cfg, det_ckpt, work, args.dort_iters)
+            seed = args.seeds[0]
+            print(f"[paper_tables] ablation joint_control seed {seed}", flush=True)
+            cfg = demo.dort_config(cont_cfg, cont_ckpt, "pred", work / "bevdepth" / f"joint_control_seed{seed}",
+                                   args.dort_iters, config=DETECTORS["bevdepth"]["dort"])
+            ablations["detector_continued"] = per_seed([cont_row])
+            ablations["joint_control"] = per_seed(
+                [train_and_evaluate(stages, cfg, "bevdepth", "joint_control", seed, args.dort_iters)[0]])
         result["ablations"] = ablations
         result["ablation_comparisons"] = [   # paired with `pred` of the same seeds
             dict(ablation=name, metric=m, better="lower" if sign < 0 else "higher", **d, holds_2se=holds(d, sign))
             for name in args.ablations for m, sign in ABLATION_METRICS
             for d in [paired_difference(ablations[name][m], ablations["pred"][m][:len(ablations[name][m])])]]
+        if "joint_control" in ablations:   # joint against the detector trained as long, then frozen
+            result["ablation_comparisons"] += [
+                dict(ablation="joint vs joint_control", metric=m, better="lower" if sign < 0 else "higher", **d,
+                     holds_2se=holds(d, sign))
+                for m, sign in ABLATION_METRICS
+                for d in [paired_difference(ablations["joint"][m], ablations["joint_control"][m])]]
         result["meta"].update(wall_minutes=(time.time() - start) / 60, stage_minutes=stages.seconds / 60,
                               untimed_stages=stages.untimed)
         write(result, out, start)

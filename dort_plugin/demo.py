@@ -19,6 +19,7 @@ command end in about 12 minutes on a quiet 2-core machine, set-up included (docs
 """
 from __future__ import annotations
 
+import copy
 import shutil
 import time
 from pathlib import Path
@@ -99,6 +100,12 @@ def detector_cache_dir(det_checkpoint) -> Path:
     return Path(det_checkpoint).parent / "dort_cache"
 
 
+# DORT's optimiser and schedule in the demo (AdamW, a 50-iteration warm-up, then constant).
+DORT_OPTIM_WRAPPER = dict(optimizer=dict(type="AdamW", lr=1e-3, weight_decay=1e-2),
+                          clip_grad=dict(max_norm=35, norm_type=2))
+DORT_PARAM_SCHEDULER = [dict(type="LinearLR", start_factor=0.1, by_epoch=False, begin=0, end=50)]
+
+
 def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: int | None = DORT_ITERS,
                 minutes: float | None = None, config=DORT_CONFIG) -> Config:
     """A DORT config (default ``configs/dort/dort_bevdepth_r18_synthetic.py``) around the trained,
@@ -127,9 +134,7 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
                               for p in train_pipeline]
         cfg.train_dataloader.dataset.pipeline = train_pipeline
         cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
-    cfg.optim_wrapper = dict(optimizer=dict(type="AdamW", lr=1e-3, weight_decay=1e-2),
-                             clip_grad=dict(max_norm=35, norm_type=2))
-    cfg.param_scheduler = [dict(type="LinearLR", start_factor=0.1, by_epoch=False, begin=0, end=50)]
+    cfg.optim_wrapper, cfg.param_scheduler = copy.deepcopy(DORT_OPTIM_WRAPPER), copy.deepcopy(DORT_PARAM_SCHEDULER)
     cfg.work_dir = str(work_dir)
     cfg.merge_from_dict(schedule_options(iters, minutes))
     _eta_hook(cfg, f"DORT {motion}")
