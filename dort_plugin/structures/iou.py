@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from dort_plugin.structures.backend import arange_like, cast_like, clamp_min, eps_for, namespace, nonzero_2d
-from dort_plugin.structures.boxes import H, L, W, X, Y, Z, bev_corners, check_boxes
+from dort_plugin.structures.boxes import YAW, H, L, W, X, Y, Z, bev_corners, check_boxes
+from dort_plugin.utils.jit import njit
 
 
 def _edges(xp, p):
@@ -109,74 +112,105 @@ def _aligned(a, b, mode: str):
     return inter / clamp_min(union, eps)
 
 
-def _lens_lower(r1, r2, d):
-    """A lower bound of the area of the intersection (the lens) of circles of radii ``r1``, ``r2``
-    whose centres are ``d`` apart: the largest circle that fits in both, of radius
-    ``(r1 + r2 - d) / 2`` (at most the smaller circle); no trigonometry."""
-    xp = namespace(r1, r2, d)
-    inner = xp.minimum(clamp_min(r1 + r2 - d, 0.0), 2.0 * xp.minimum(r1, r2))
-    return (math.pi / 4) * inner * inner
-
-
-def _lens_upper(r1, r2, d):
-    """An upper bound of the lens area of :func:`_lens_lower`: the lens lies in the rectangle as long
-    as its extent along the centre line (``r1 + r2 - d``) and as wide as the smaller circle, and
-    in the smaller circle."""
-    xp = namespace(r1, r2, d)
-    small = xp.minimum(r1, r2)
-    return small * xp.minimum(2.0 * clamp_min(r1 + r2 - d, 0.0), math.pi * small)
-
-
 def _circumradius(boxes):
     """Radius (N,) of each footprint's circumscribed circle (half its diagonal)."""
     return namespace(boxes).sqrt(boxes[:, L] ** 2 + boxes[:, W] ** 2) / 2
 
 
-def overlap_stats(boxes):
-    """Per-box quantities (6, N) of the cheap overlap tests: inscribed and circumscribed BEV radii,
-    footprint area, volume, top and bottom z. Computed once per box, gathered per pair."""
-    boxes = check_boxes(boxes)
-    xp = namespace(boxes)
-    length, width, height, z = boxes[:, L], boxes[:, W], boxes[:, H], boxes[:, Z]
-    area = length * width
-    return xp.stack([xp.minimum(length, width) / 2, _circumradius(boxes),
-                     area, area * height, z + height / 2, z - height / 2])
+@njit
+def iou_3d_bounds_pair(a, b):
+    """Cheap lower and upper bounds of the 3D IoU of two boxes ``a``, ``b`` (9,) (float64).
+
+    A footprint contains its inscribed circle and lies in its circumscribed one. The lower bound
+    takes the largest disc that fits in both inscribed circles (radius ``(r_a + r_b - d) / 2``, at
+    most the smaller circle); the upper bound the rectangle that holds the lens of the
+    circumscribed circles (as long as their overlap along the centre line, as wide as the smaller
+    circle, and within it), capped by the smaller footprint. The vertical overlap is exact. No
+    trigonometry and no polygon clipping: the tracker's NMS decides most pairs with these alone.
+    """
+    dx, dy = a[X] - b[X], a[Y] - b[Y]
+    d = math.sqrt(dx * dx + dy * dy)
+    r_a, r_b = min(a[L], a[W]) / 2, min(b[L], b[W]) / 2
+    big_a, big_b = math.sqrt(a[L] ** 2 + a[W] ** 2) / 2, math.sqrt(b[L] ** 2 + b[W] ** 2) / 2
+    inner = min(max(r_a + r_b - d, 0.0), 2.0 * min(r_a, r_b))
+    small = min(big_a, big_b)
+    bev_lower = (math.pi / 4) * inner * inner
+    bev_upper = min(small * min(2.0 * max(big_a + big_b - d, 0.0), math.pi * small),
+                    min(a[L] * a[W], b[L] * b[W]))
+    dz = max(min(a[Z] + a[H] / 2, b[Z] + b[H] / 2) - max(a[Z] - a[H] / 2, b[Z] - b[H] / 2), 0.0)
+    vol = a[L] * a[W] * a[H] + b[L] * b[W] * b[H]
+    lower, upper = bev_lower * dz, bev_upper * dz
+    return lower / max(vol - lower, 1e-9), upper / max(vol - upper, 1e-9)
 
 
-def iou_3d_bounds_of(stats_a, stats_b, d):
-    """:func:`iou_3d_bounds` from the pairs' :func:`overlap_stats` (6, P) and centre distances (P,)."""
-    xp = namespace(stats_a, stats_b, d)
-    r_a, big_a, area_a, vol_a, top_a, bottom_a = stats_a
-    r_b, big_b, area_b, vol_b, top_b, bottom_b = stats_b
-    inner = _lens_lower(r_a, r_b, d)
-    outer = xp.minimum(_lens_upper(big_a, big_b, d), xp.minimum(area_a, area_b))
-    dz = clamp_min(xp.minimum(top_a, top_b) - xp.maximum(bottom_a, bottom_b), 0.0)
-    vol = vol_a + vol_b
-    eps = eps_for(d)
+@njit
+def _corners_around(box, ox, oy, out):
+    """``box``'s BEV corners (4, 2) into ``out``, counter-clockwise, relative to ``(ox, oy)``."""
+    c, s = math.cos(box[YAW]), math.sin(box[YAW])
+    hl, hw = box[L] / 2, box[W] / 2
+    for k, (u, v) in enumerate(((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))):
+        out[k, 0] = box[X] - ox + c * u - s * v
+        out[k, 1] = box[Y] - oy + s * u + c * v
 
-    def iou(inter_bev):
-        inter = inter_bev * dz
-        return inter / clamp_min(vol - inter, eps)
 
-    return iou(inner), iou(outer)
+@njit
+def iou_3d_pair(a, b):
+    """The exact 3D IoU of two yaw-rotated boxes ``a``, ``b`` (9,) (float64), compiled.
+
+    The scalar counterpart of :func:`iou_3d_aligned` for one pair (the same value to rounding):
+    ``a``'s footprint clipped by each edge of ``b``'s (Sutherland-Hodgman), the shoelace area of
+    what is left, times the vertical overlap.
+    """
+    dz = min(a[Z] + a[H] / 2, b[Z] + b[H] / 2) - max(a[Z] - a[H] / 2, b[Z] - b[H] / 2)
+    if dz <= 0:
+        return 0.0
+    clip, ring, spare = np.empty((4, 2)), np.empty((8, 2)), np.empty((8, 2))
+    _corners_around(a, a[X], a[Y], ring)          # relative to a's centre: float precision
+    _corners_around(b, a[X], a[Y], clip)
+    n = 4
+    for e in range(4):
+        ex, ey = clip[e, 0], clip[e, 1]
+        fx, fy = clip[(e + 1) % 4, 0] - ex, clip[(e + 1) % 4, 1] - ey
+        m = 0
+        for k in range(n):
+            px, py = ring[k, 0], ring[k, 1]
+            qx, qy = ring[(k + 1) % n, 0], ring[(k + 1) % n, 1]
+            side_p = fx * (py - ey) - fy * (px - ex)    # >= 0: left of (inside) the edge
+            side_q = fx * (qy - ey) - fy * (qx - ex)
+            if side_p >= 0:
+                spare[m, 0], spare[m, 1] = px, py
+                m += 1
+            if (side_p >= 0) != (side_q >= 0):        # the ring's edge crosses the clip line
+                t = side_p / (side_p - side_q)
+                spare[m, 0], spare[m, 1] = px + t * (qx - px), py + t * (qy - py)
+                m += 1
+        ring, spare, n = spare, ring, m
+        if n < 3:
+            return 0.0
+    area = 0.0
+    for k in range(n):
+        area += ring[k, 0] * ring[(k + 1) % n, 1] - ring[(k + 1) % n, 0] * ring[k, 1]
+    inter = max(area / 2, 0.0) * dz
+    union = a[L] * a[W] * a[H] + b[L] * b[W] * b[H] - inter
+    return inter / max(union, 1e-9)
+
+
+@njit
+def _bounds_loop(a, b):
+    lower, upper = np.empty(len(a)), np.empty(len(a))
+    for i in range(len(a)):
+        lower[i], upper[i] = iou_3d_bounds_pair(a[i], b[i])
+    return lower, upper
 
 
 def iou_3d_bounds(a, b):
-    """Cheap lower and upper bounds (N,) of :func:`iou_3d_aligned` of ``a[i]`` and ``b[i]``.
-
-    A footprint contains its inscribed circle and lies in its circumscribed one, so a lower bound
-    of the overlap of the inscribed circles bounds the BEV intersection from below and an upper
-    bound of that of the circumscribed ones (capped by the smaller footprint) from above; the
-    vertical overlap is exact. Used to decide IoU thresholds without the polygon clipping for most
-    pairs (a few array operations: the tracker runs this on every frame).
-
-    Returns:
-        lower, upper: (N,) with ``lower <= iou_3d_aligned(a, b) <= upper``.
-    """
-    a, b = check_boxes(a, "a"), check_boxes(b, "b")
-    xp = namespace(a, b)
-    dx, dy = a[:, X] - b[:, X], a[:, Y] - b[:, Y]
-    return iou_3d_bounds_of(overlap_stats(a), overlap_stats(b), xp.sqrt(dx * dx + dy * dy))
+    """:func:`iou_3d_bounds_pair` of ``a[i]`` and ``b[i]``: lower, upper (N,) with
+    ``lower <= iou_3d_aligned(a, b) <= upper`` (numpy boxes (N, 9))."""
+    a = np.ascontiguousarray(check_boxes(a, "a"), dtype=np.float64)
+    b = np.ascontiguousarray(check_boxes(b, "b"), dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"a {a.shape} and b {b.shape} must have the same shape")
+    return _bounds_loop(a, b)
 
 
 def close_pairs(xa, ya, ra, xb, yb, rb):

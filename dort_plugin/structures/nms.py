@@ -3,8 +3,8 @@
 * :func:`circle_nms`: BEV centre distance under a radius (CenterPoint's heads);
 * :func:`nms_bev`: class-aware rotated BEV IoU (the PGD head merging its cameras);
 * :func:`class_nms_3d`: class-aware exact 3D IoU on numpy boxes (the tracker's pre-processing),
-  which tests only the candidate pairs whose BEV circles meet, so that a frame of hundreds of
-  boxes does not build a dense IoU matrix.
+  one compiled loop: pairs whose BEV circles are apart are skipped and cheap IoU bounds decide
+  most of the others, so the polygon clipping runs on a few pairs and no IoU matrix is built.
 
 All of them keep the best-scoring box and drop the lower-scoring ones it overlaps, then go on with
 the next box still kept (:func:`greedy_keep`). :func:`canonical_order` is the score order that
@@ -12,14 +12,14 @@ does not depend on the input's order (the tracker's, and the tracking metric's f
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
-from dort_plugin.structures.iou import bev_iou, close_pairs, iou_3d_aligned, iou_3d_bounds_of, overlap_stats
-
-# Metres between classes for class-aware tests by position offsets: far beyond any box or gate
-# ((1e6 m)^2 over a variance of up to 1e10 m^2 still exceeds any Mahalanobis gate).
-CLASS_OFFSET = 1e6
+from dort_plugin.structures.boxes import L, W, X, Y
+from dort_plugin.structures.iou import bev_iou, iou_3d_bounds_pair, iou_3d_pair
+from dort_plugin.utils.jit import njit
 
 
 def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -32,6 +32,7 @@ def canonical_order(boxes: np.ndarray, scores: np.ndarray) -> np.ndarray:
     return np.lexsort((boxes[:, 2], boxes[:, 1], boxes[:, 0], -scores))
 
 
+@njit
 def greedy_keep(num: int, better: np.ndarray, worse: np.ndarray) -> np.ndarray:
     """The greedy pass of NMS over ``num`` boxes sorted by descending score.
 
@@ -43,11 +44,11 @@ def greedy_keep(num: int, better: np.ndarray, worse: np.ndarray) -> np.ndarray:
     Returns:
         (num,) bool mask of the kept boxes.
     """
-    suppressed = np.zeros(num, dtype=bool)
+    suppressed = np.zeros(num, dtype=np.bool_)
     # ``better`` ascends, so when a pair is reached its better box's own fate is already final.
-    for i, j in zip(better.tolist(), worse.tolist()):
-        if not suppressed[i]:
-            suppressed[j] = True
+    for k in range(len(better)):
+        if not suppressed[better[k]]:
+            suppressed[worse[k]] = True
     return ~suppressed
 
 
@@ -61,7 +62,7 @@ def greedy_suppress(overlap: torch.Tensor) -> torch.Tensor:
         ``(K,)`` bool mask of the kept boxes (on ``overlap``'s device).
     """
     pairs = torch.triu(overlap, diagonal=1).nonzero().cpu().numpy()  # row-major: first column ascends
-    keep = greedy_keep(len(overlap), pairs[:, 0], pairs[:, 1])
+    keep = greedy_keep(len(overlap), np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]))
     return torch.from_numpy(keep).to(overlap.device)
 
 
@@ -105,6 +106,32 @@ def nms_bev(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor,
     return order[greedy_suppress(over)]
 
 
+@njit
+def _class_nms(boxes, labels, iou_threshold):
+    # The textbook greedy walk, compiled: each kept box suppresses the worse boxes of its class
+    # that it overlaps. Pairs whose circumscribed circles are apart never overlap; the cheap IoU
+    # bounds decide most of the rest, the polygon clipping the remainder.
+    n = len(boxes)
+    suppressed = np.zeros(n, dtype=np.bool_)
+    reach = np.empty(n)
+    for i in range(n):
+        reach[i] = math.sqrt(boxes[i, L] ** 2 + boxes[i, W] ** 2) / 2
+    for i in range(n):
+        if suppressed[i]:
+            continue
+        for j in range(i + 1, n):
+            if suppressed[j] or labels[j] != labels[i]:
+                continue
+            dx, dy = boxes[i, X] - boxes[j, X], boxes[i, Y] - boxes[j, Y]
+            if dx * dx + dy * dy >= (reach[i] + reach[j]) ** 2:
+                continue
+            lower, upper = iou_3d_bounds_pair(boxes[i], boxes[j])
+            if lower > iou_threshold or (upper > iou_threshold
+                                         and iou_3d_pair(boxes[i], boxes[j]) > iou_threshold):
+                suppressed[j] = True
+    return np.flatnonzero(~suppressed)
+
+
 def class_nms_3d(boxes: np.ndarray, labels: np.ndarray, iou_threshold: float) -> np.ndarray:
     """Greedy per-class NMS with the exact 3D IoU; boxes must be sorted by score descending.
 
@@ -116,23 +143,5 @@ def class_nms_3d(boxes: np.ndarray, labels: np.ndarray, iou_threshold: float) ->
     Returns:
         (K,) indices of the kept boxes, ascending (i.e. still by score).
     """
-    # BEV candidates suffice: a pair without vertical overlap gets IoU 0 below. Each class is
-    # moved CLASS_OFFSET metres along x (as torchvision's batched NMS does): boxes of different
-    # classes never meet, without a (N, N) label comparison.
-    stats = overlap_stats(boxes)                                       # (6, N)
-    x = boxes[:, 0] + CLASS_OFFSET * labels
-    better, worse, d2 = close_pairs(x, boxes[:, 1], stats[1], x, boxes[:, 1], stats[1])
-    tri = np.flatnonzero(better < worse)                               # still row-major
-    better, worse, d2 = better.take(tri), worse.take(tri), d2.take(tri)
-    if len(better):
-        # Circle bounds decide most pairs; the exact IoU runs on the undecided rest only.
-        # (``take``: several times faster than fancy indexing on these few pairs.)
-        lower, upper = iou_3d_bounds_of(stats.take(better, 1), stats.take(worse, 1),
-                                        np.sqrt(d2))
-        over = lower > iou_threshold
-        undecided = np.flatnonzero(~over & (upper > iou_threshold))
-        if len(undecided):
-            over[undecided] = iou_3d_aligned(boxes.take(better.take(undecided), 0),
-                                             boxes.take(worse.take(undecided), 0)) > iou_threshold
-        better, worse = better[over], worse[over]  # still ascending ``better``
-    return np.flatnonzero(greedy_keep(len(boxes), better, worse))
+    return _class_nms(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(labels, dtype=np.int64),
+                      float(iou_threshold))

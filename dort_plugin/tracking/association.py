@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from dort_plugin.structures.boxes import shift_boxes_in_time
-from dort_plugin.structures.nms import CLASS_OFFSET
 from dort_plugin.structures.transforms import apply_transform
+from dort_plugin.utils.jit import njit
 
 
 def detections_in_previous_frame(boxes: np.ndarray, cur2prev: np.ndarray, dt: float) -> np.ndarray:
@@ -72,30 +72,56 @@ def mahalanobis_matrix(det_xy: np.ndarray, det_var: np.ndarray, det_labels: np.n
         gate: largest accepted squared distance (chi-square with 2 degrees of freedom: 9.21 keeps
             99 % of true matches).
     """
-    # Each class is moved CLASS_OFFSET metres along x (as torchvision's batched NMS does), so
-    # pairs of different classes land far beyond any gate without a (D, T) label comparison.
-    dx = (det_xy[:, 0] + CLASS_OFFSET * det_labels)[:, None] - (track_xy[:, 0] + CLASS_OFFSET * track_labels)
-    dy = det_xy[:, 1, None] - track_xy[:, 1]
-    d2 = dx * dx
-    d2 += dy * dy
-    d2 /= det_var[:, None] + track_var
-    d2[~(d2 <= gate)] = np.inf  # NaN too
-    return d2
+    return _mahalanobis(np.ascontiguousarray(det_xy, dtype=np.float64), np.asarray(det_var, dtype=np.float64),
+                        np.asarray(det_labels, dtype=np.int64), np.ascontiguousarray(track_xy, dtype=np.float64),
+                        np.asarray(track_var, dtype=np.float64), np.asarray(track_labels, dtype=np.int64),
+                        float(gate))
 
 
-# Below this many candidate pairs (the usual case: gated costs leave about one per detection)
-# a plain loop over the sorted pairs beats the array rounds, whose every step costs a few µs.
-LOOP_PAIRS = 128
+@njit
+def _mahalanobis(det_xy, det_var, det_labels, track_xy, track_var, track_labels, gate):
+    # A compiled loop: the array version costs ten (D, T) operations, and most pairs are of
+    # different classes, which the loop skips.
+    cost = np.full((len(det_xy), len(track_xy)), np.inf)
+    for i in range(len(det_xy)):
+        for j in range(len(track_xy)):
+            if det_labels[i] != track_labels[j]:
+                continue
+            dx, dy = det_xy[i, 0] - track_xy[j, 0], det_xy[i, 1] - track_xy[j, 1]
+            d2 = (dx * dx + dy * dy) / (det_var[i] + track_var[j])
+            if d2 <= gate:  # False for NaN too
+                cost[i, j] = d2
+    return cost
+
+
+@njit
+def _greedy_pairs(cost, det_scores, priority):
+    d_count, t_count = cost.shape
+    flat = np.flatnonzero(np.isfinite(cost.ravel()))   # the finite pairs, row-major
+    di, ti = flat // t_count, flat % t_count
+    # The loop's order by successive stable sorts, the least significant key first: track, then
+    # detection score (descending), cost, stage; equal keys keep the row-major order.
+    order = np.argsort(ti, kind="mergesort")
+    order = order[np.argsort(-det_scores[di[order]], kind="mergesort")]
+    order = order[np.argsort(cost.ravel()[flat[order]], kind="mergesort")]
+    order = order[np.argsort(priority[di[order]], kind="mergesort")]
+    free_d, free_t = np.ones(d_count, np.bool_), np.ones(t_count, np.bool_)
+    pairs = np.empty((min(d_count, t_count), 2), np.int64)
+    count = 0
+    for k in order:
+        d, t = di[k], ti[k]
+        if free_d[d] and free_t[t]:
+            free_d[d], free_t[t] = False, False
+            pairs[count, 0], pairs[count, 1] = d, t
+            count += 1
+    return pairs[:count]
 
 
 def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.ndarray:
     """Greedy one-to-one matching in ascending cost, ties by detection score (descending).
 
-    Exactly the loop "take the cheapest pair whose detection and track are both free". With many
-    candidate pairs it runs without the loop over pairs: a pair that is the cheapest of both its
-    row and its column among the remaining pairs is the one the loop would take, so rounds of such
-    mutual minima (on the pairs' ranks, which break ties) remove all of the loop's pairs, usually
-    in one or two rounds.
+    Exactly the loop "take the cheapest pair whose detection and track are both free", over the
+    pairs ordered by (stage, cost, -score, track, detection); compiled (a loop of dependent steps).
 
     Args:
         cost: (D, T) costs, ``inf`` for impossible pairs.
@@ -106,51 +132,6 @@ def greedy_match(cost: np.ndarray, det_scores: np.ndarray, priority=None) -> np.
     Returns:
         (K, 2) int array of ``(detection, track)`` pairs, in the loop's order.
     """
-    flat = np.isfinite(cost).ravel().nonzero()[0]   # the finite pairs, row-major
-    if not len(flat):
-        return np.zeros((0, 2), dtype=np.int64)
-    di = flat // cost.shape[1]
-    ti = flat - di * cost.shape[1]
-    keys = (ti, -det_scores.take(di), cost.take(flat))
-    order = np.lexsort(keys if priority is None else keys + (np.take(priority, di),))
-    if len(order) <= LOOP_PAIRS:
-        return _pair_loop(di.take(order), ti.take(order), cost.shape)
-    unused = len(order)
-    rank = np.full(cost.shape, unused, dtype=np.int64)
-    rank[di[order], ti[order]] = np.arange(len(order))
-    rows = np.arange(cost.shape[0])
-    found = []
-    while True:
-        best_track = rank.argmin(axis=1)
-        row_min = rank[rows, best_track]
-        mutual = (row_min < unused) & (rank.min(axis=0)[best_track] == row_min)
-        if not mutual.any():
-            break
-        d = np.flatnonzero(mutual)
-        t = best_track[d]
-        found.append(np.stack([row_min[d], d, t], axis=1))
-        rank[d, :] = unused
-        rank[:, t] = unused
-    found = np.concatenate(found)
-    return found[np.argsort(found[:, 0])][:, 1:]
-
-
-def _pair_loop(dets: np.ndarray, tracks: np.ndarray, shape: tuple) -> np.ndarray:
-    """The greedy loop itself over pairs already in order: (K, 2) ``(detection, track)``.
-
-    A pair alone in its row and its column is taken whatever the order (nothing competes for
-    it), so only the contested pairs go through the Python loop: with gated costs, few do.
-    """
-    lone = (np.bincount(dets, minlength=shape[0]).take(dets) == 1) & \
-        (np.bincount(tracks, minlength=shape[1]).take(tracks) == 1)
-    contested = np.flatnonzero(~lone)
-    if len(contested):
-        used_d, used_t = set(), set()
-        for k, d, t in zip(contested.tolist(), dets.take(contested).tolist(),
-                           tracks.take(contested).tolist()):
-            if d not in used_d and t not in used_t:
-                used_d.add(d)
-                used_t.add(t)
-                lone[k] = True
-    taken = np.flatnonzero(lone)                      # in the loop's order
-    return np.stack([dets.take(taken), tracks.take(taken)], axis=1)
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
+    priority = np.zeros(len(cost), np.int64) if priority is None else np.asarray(priority, dtype=np.int64)
+    return _greedy_pairs(cost, np.asarray(det_scores, dtype=np.float64), priority)

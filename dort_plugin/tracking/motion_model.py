@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from dort_plugin.registry import TASK_UTILS
+from dort_plugin.utils.jit import njit
 
 
 @TASK_UTILS.register_module()
@@ -89,18 +90,8 @@ class ConstantVelocityKalman:
 
     def predict(self, state: np.ndarray, cov: np.ndarray, labels: np.ndarray, dt: float):
         """Propagate (N, 4) states and (N, 2, 2) covariances by ``dt`` seconds."""
-        # x' = x + dt v on both axes; P' = F P F^T + Q with F = [[1, dt], [0, 1]] and the
-        # white-noise-acceleration Q = accel_var [[dt^4/4, dt^3/2], [dt^3/2, dt^2]], written out
-        # per entry of the symmetric P = [[a, b], [b, c]] (cheaper than batched matrix products).
-        accel_var = self._var(self.accel_std, labels)
-        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
-        new_cov = np.empty_like(cov)
-        new_cov[:, 0, 0] = a + dt * (2.0 * b + dt * c) + accel_var * (dt ** 4 / 4)
-        new_cov[:, 0, 1] = new_cov[:, 1, 0] = b + dt * c + accel_var * (dt ** 3 / 2)
-        new_cov[:, 1, 1] = c + accel_var * (dt * dt)
-        new_state = state.copy()
-        new_state[:, :2] += dt * state[:, 2:]
-        return new_state, new_cov
+        return _predict(np.ascontiguousarray(state, dtype=np.float64), np.ascontiguousarray(cov, dtype=np.float64),
+                        np.asarray(labels, dtype=np.int64), float(dt), self._table(self.accel_std))
 
     @staticmethod
     def change_frame(state: np.ndarray, cov: np.ndarray, a2b: np.ndarray):
@@ -121,21 +112,63 @@ class ConstantVelocityKalman:
 
         ``pos_var`` (N,) is the centre measurement variance (default :meth:`position_var`).
         """
-        # P = [[a, b], [b, c]] per track, R = diag(r, q): the 2x2 algebra written out (the
-        # covariance stays symmetric), which is much cheaper than batched matrix products.
-        a, b, c = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
         r = self.position_var(measurements, labels) if pos_var is None else pos_var
-        q = self._var(self.vel_std, labels)
-        sa, sc = a + r, c + q                          # innovation covariance S = P + R
+        return _update(np.ascontiguousarray(state, dtype=np.float64), np.ascontiguousarray(cov, dtype=np.float64),
+                       np.ascontiguousarray(measurements, dtype=np.float64), np.asarray(labels, dtype=np.int64),
+                       np.asarray(r, dtype=np.float64), self._table(self.vel_std))
+
+    @staticmethod
+    def _table(std: np.ndarray) -> np.ndarray:
+        """A noise as a (C,) per-class table, or (1,) when it is one number for all classes."""
+        return std.reshape(-1)
+
+
+@njit
+def _noise(table: np.ndarray, label: int) -> float:
+    """The variance of a noise table (see ``_table``) for one class."""
+    std = table[0] if len(table) == 1 else table[label]
+    return std * std
+
+
+# The filter's two steps per track as compiled loops over scalars: about 30 array operations per
+# step on ~50 tracks would cost more than the rest of a tracker frame.
+
+@njit
+def _predict(state, cov, labels, dt, accel_std):
+    # x' = x + dt v on both axes; P' = F P F^T + Q with F = [[1, dt], [0, 1]] and the
+    # white-noise-acceleration Q = accel_var [[dt^4/4, dt^3/2], [dt^3/2, dt^2]], written out per
+    # entry of the symmetric P = [[a, b], [b, c]].
+    new_state, new_cov = state.copy(), np.empty_like(cov)
+    q2, q3, q4 = dt * dt, dt * dt * dt / 2, dt * dt * dt * dt / 4
+    for i in range(len(state)):
+        accel_var = _noise(accel_std, labels[i])
+        a, b, c = cov[i, 0, 0], cov[i, 0, 1], cov[i, 1, 1]
+        new_cov[i, 0, 0] = a + dt * (2.0 * b + dt * c) + accel_var * q4
+        new_cov[i, 0, 1] = new_cov[i, 1, 0] = b + dt * c + accel_var * q3
+        new_cov[i, 1, 1] = c + accel_var * q2
+        new_state[i, 0] += dt * state[i, 2]
+        new_state[i, 1] += dt * state[i, 3]
+    return new_state, new_cov
+
+
+@njit
+def _update(state, cov, measurements, labels, pos_var, vel_std):
+    # P = [[a, b], [b, c]] per track, R = diag(r, q): the 2x2 algebra written out (the covariance
+    # stays symmetric).
+    new_state, new_cov = np.empty_like(state), np.empty_like(cov)
+    for i in range(len(state)):
+        a, b, c = cov[i, 0, 0], cov[i, 0, 1], cov[i, 1, 1]
+        r, q = pos_var[i], _noise(vel_std, labels[i])
+        sa, sc = a + r, c + q                                   # innovation covariance S = P + R
         inv_det = 1.0 / (sa * sc - b * b)
-        k00, k01 = (a * sc - b * b) * inv_det, b * r * inv_det   # gain P S^-1
+        k00, k01 = (a * sc - b * b) * inv_det, b * r * inv_det  # gain P S^-1
         k10, k11 = b * q * inv_det, (c * sa - b * b) * inv_det
-        d_pos = measurements[:, :2] - state[:, :2]
-        d_vel = measurements[:, 2:] - state[:, 2:]
-        new_state = np.concatenate([state[:, :2] + k00[:, None] * d_pos + k01[:, None] * d_vel,
-                                    state[:, 2:] + k10[:, None] * d_pos + k11[:, None] * d_vel], 1)
-        new_cov = np.empty_like(cov)                   # (I - K) P
-        new_cov[:, 0, 0] = a - k00 * a - k01 * b
-        new_cov[:, 0, 1] = new_cov[:, 1, 0] = b - k00 * b - k01 * c
-        new_cov[:, 1, 1] = c - k10 * b - k11 * c
-        return new_state, new_cov
+        for axis in range(2):
+            d_pos = measurements[i, axis] - state[i, axis]
+            d_vel = measurements[i, 2 + axis] - state[i, 2 + axis]
+            new_state[i, axis] = state[i, axis] + k00 * d_pos + k01 * d_vel
+            new_state[i, 2 + axis] = state[i, 2 + axis] + k10 * d_pos + k11 * d_vel
+        new_cov[i, 0, 0] = a - k00 * a - k01 * b                 # (I - K) P
+        new_cov[i, 0, 1] = new_cov[i, 1, 0] = b - k00 * b - k01 * c
+        new_cov[i, 1, 1] = c - k10 * b - k11 * c
+    return new_state, new_cov

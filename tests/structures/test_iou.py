@@ -14,6 +14,7 @@ from dort_plugin.structures.iou import (
     iou_3d,
     iou_3d_aligned,
     iou_3d_bounds,
+    iou_3d_pair,
 )
 
 
@@ -177,11 +178,19 @@ def test_iou_3d_bounds_bracket_the_exact_iou():
     lower, upper = iou_3d_bounds(a, b)
     assert np.all(lower <= exact + 1e-12) and np.all(exact <= upper + 1e-12)
     assert np.mean((lower > 0.1) | (upper <= 0.1)) > 0.5  # they decide most pairs at 0.1
-    lower_t, upper_t = iou_3d_bounds(torch.tensor(a), torch.tensor(b))
-    np.testing.assert_allclose(lower_t.numpy(), lower, atol=1e-12)
-    np.testing.assert_allclose(upper_t.numpy(), upper, atol=1e-12)
     # Concentric unit cubes: inscribed discs give pi/4 of the footprint, the cap gives 1.
     lower, upper = iou_3d_bounds(box(), box())
     assert lower[0] == pytest.approx((math.pi / 4) / (2 - math.pi / 4)) and upper[0] == 1.0
     # Far apart: both bounds are 0.
     assert iou_3d_bounds(box(), box(x=5.0))[1][0] == 0.0
+
+
+def test_compiled_pair_iou_equals_the_vectorised_one():
+    rng = np.random.default_rng(11)
+    a, b = random_boxes(rng, 300, spread=2.0), random_boxes(rng, 300, spread=2.0)
+    b[:40] = a[:40]                                              # identical boxes: IoU 1
+    b[40:60] = a[40:60] + [0, 0, 0, 0, 0, 0, np.pi / 2, 0, 0]      # turned by 90 degrees
+    expected = iou_3d_aligned(a, b)
+    got = np.array([iou_3d_pair(x, y) for x, y in zip(a, b)])
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+    assert got[:40] == pytest.approx(1.0) and (expected > 0).sum() > 100

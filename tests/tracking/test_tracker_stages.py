@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from tracking_scenes import CAR, PEDESTRIAN, make_frames, run
 
-from dort_plugin.tracking import Tracker, association
+from dort_plugin.tracking import Tracker
 from dort_plugin.tracking.association import greedy_match, mahalanobis_matrix
 
 TIMES = np.arange(10) * 0.5
@@ -74,10 +74,9 @@ def test_mahalanobis_gate_uses_the_predicted_uncertainty():
         assert (ids[0] == ids[1]) == same
 
 
-@pytest.mark.parametrize("size", [8, 40])  # few pairs (the loop) and many (the array rounds)
+@pytest.mark.parametrize("size", [8, 40])  # few pairs and many
 def test_greedy_match_equals_the_pair_loop(size):
     rng = np.random.default_rng(size)
-    assert size * size * 0.6 > association.LOOP_PAIRS or size == 8
     for trial in range(50):
         d, t = rng.integers(0, size, 2)
         cost = np.round(rng.uniform(0, 3, (d, t)), 1)  # rounded: many ties

@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from dort_plugin.structures.iou import iou_3d
 from dort_plugin.structures.transforms import make_transform, yaw_to_quaternion
 from dort_plugin.tracking.association import detections_in_previous_frame, distance_matrix, greedy_match
 from dort_plugin.tracking.class_params import per_class
@@ -126,6 +127,27 @@ def test_class_nms_3d():
     # A suppressed box suppresses nothing: 0 kills 1, 1 would have killed 2, 2 survives.
     chain = np.array([car(0, 0), car(2.5, 0), car(5.0, 0)])
     assert class_nms_3d(chain, np.zeros(3, np.int64), 0.1).tolist() == [0, 2]
+
+
+def test_class_nms_3d_equals_the_definition_on_random_boxes():
+    # Dense exact 3D IoU and the textbook greedy walk against the compiled candidates and bounds
+    # (clusters of near-duplicates of two classes: most pairs decided by the bounds, some not).
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        centres = rng.uniform(-6, 6, (6, 2))
+        n = 40
+        boxes = np.zeros((n, 9))
+        boxes[:, :2] = centres[rng.integers(0, 6, n)] + rng.normal(0, 0.8, (n, 2))
+        boxes[:, 2] = rng.normal(0.8, 0.3, n)
+        boxes[:, 3:6] = rng.uniform([1.0, 0.6, 0.8], [5.0, 2.5, 2.0], (n, 3))
+        boxes[:, 6] = rng.uniform(-np.pi, np.pi, n)
+        labels = rng.integers(0, 2, n)
+        threshold = (0.1, 0.3)[trial % 2]
+        over = (iou_3d(boxes, boxes) > threshold) & (labels[:, None] == labels[None, :])
+        keep = np.zeros(n, dtype=bool)
+        for i in range(n):
+            keep[i] = not any(keep[k] and over[k, i] for k in range(i))
+        assert class_nms_3d(boxes, labels, threshold).tolist() == np.flatnonzero(keep).tolist(), trial
 
 
 def test_preprocessor_threshold_classes_and_canonical_order():
