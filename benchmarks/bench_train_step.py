@@ -219,12 +219,13 @@ def _masked_voxel_pool(points, feats, xbound, ybound, zbound):
 @contextlib.contextmanager
 def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
-    normalisation and the masked voxel pooling."""
+    normalisation, the masked voxel pooling and loader workers at the default priority."""
     if not baseline:
         yield
         return
     with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
-            mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool):
+            mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool), \
+            mock.patch("dort_plugin.engine.runner.lowest_priority", None):
         yield
 
 

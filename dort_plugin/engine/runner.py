@@ -31,6 +31,7 @@ Number-typed entries are checked as they are read (:mod:`dort_plugin.engine.cfg_
 from __future__ import annotations
 
 import json
+import os
 import signal
 from pathlib import Path
 
@@ -74,6 +75,18 @@ class TrainingInterrupted(Exception):
     def __init__(self, signum: int, checkpoint):
         self.signum, self.checkpoint = signum, checkpoint
         super().__init__(f"training interrupted by {signal.Signals(signum).name}; checkpoint {checkpoint}")
+
+
+def lowest_priority(worker_id: int) -> None:
+    """A loader worker's ``worker_init_fn`` on CPU runs: the lowest scheduling priority.
+
+    The training step's threads meet at a barrier after every parallel operation, so a worker that
+    preempts one of them stalls all of them; at the lowest priority the worker runs in the step's
+    idle time instead (the BEVDepth detector's iteration on 2 cores: about 0.85 -> 0.70 s on the
+    same batches; docs/results.md, "Training throughput"). The data do not change.
+    """
+    if hasattr(os, "nice"):  # POSIX
+        os.nice(19)
 
 
 class Runner:
@@ -131,8 +144,10 @@ class Runner:
         # The loader's own generator: creating an iterator must not draw from the global torch RNG,
         # or a resumed run's model randomness (dropout) would shift by one draw.
         generator = torch.Generator().manual_seed(self.seed)
+        # On the CPU the workers share the cores with the step's threads (see lowest_priority).
+        worker_init = lowest_priority if num_workers and self.device.type == "cpu" else None
         return DataLoader(dataset, batch_size=batch_size, sampler=SkipSampler(sampler),
-                          num_workers=num_workers, collate_fn=collate_fn,
+                          num_workers=num_workers, collate_fn=collate_fn, worker_init_fn=worker_init,
                           generator=generator, pin_memory=self.device.type == "cuda")
 
     def wrapped_model(self):

@@ -1,10 +1,13 @@
 """Killing a run mid-epoch and resuming gives the same final weights as an uninterrupted run."""
+import os
+
 import pytest
 import torch
 import toy_components  # noqa: F401  (registers the toy task; pytest puts this folder on sys.path)
 
 from dort_plugin.engine.checkpoint import load_checkpoint
 from dort_plugin.engine.runner import Runner
+from dort_plugin.registry import DATASETS
 
 
 def toy_cfg(work_dir, **extra):
@@ -75,3 +78,24 @@ def test_lr_schedule_follows_warmup_and_steps(tmp_path):
     assert lrs[4] == pytest.approx(1e-2 * (0.3 + 0.7 * 3 / 4))
     assert lrs[6] == pytest.approx(1e-2)
     assert lrs[13] == pytest.approx(1e-3)
+
+
+class WorkerNiceness(torch.utils.data.Dataset):
+    """Each sample is the niceness of the process that loads it."""
+
+    def __len__(self):
+        return 2
+
+    def __getitem__(self, index):
+        return torch.tensor(os.nice(0))
+
+
+def test_cpu_loader_workers_run_at_the_lowest_priority(tmp_path):
+    DATASETS.register_module(module=WorkerNiceness, force=True)
+    runner = Runner(toy_cfg(tmp_path), progress=False)
+    parent = os.nice(0)
+    for workers, expected in ((1, min(parent + 19, 19)), (0, parent)):  # the main process untouched
+        loader = runner.build_dataloader(dict(batch_size=1, num_workers=workers,
+                                              dataset=dict(type="WorkerNiceness")), train=False)
+        assert [int(b) for b in loader] == [expected, expected]
+    assert os.nice(0) == parent
