@@ -6,6 +6,9 @@ those candidates by angle around their mean and applying the shoelace formula gi
 area. Everything is vectorised over polygon pairs (fixed candidate slots plus a validity mask, no
 loop per pair). Pairwise (N, M) variants only evaluate pairs whose circumscribed circles overlap.
 Torch inputs give differentiable results on their own device.
+
+For loops over a few pairs (the tracker's NMS), :func:`iou_3d_pair` and :func:`iou_3d_bounds_pair`
+are compiled scalar versions for one pair of float64 boxes (``dort_plugin.utils.jit``).
 """
 from __future__ import annotations
 
