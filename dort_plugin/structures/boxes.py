@@ -50,13 +50,17 @@ def limit_yaw(yaw, offset: float = 0.5, period: float = 2 * math.pi):
     return yaw - xp.floor(yaw / period + offset) * period
 
 
+def rotate_bev(xy, angle):
+    """BEV vectors ``xy`` (..., 2) turned counter-clockwise by ``angle`` radians (broadcast against
+    ``xy[..., 0]``); numpy or torch."""
+    xp = namespace(xy)
+    cos, sin = xp.cos(angle), xp.sin(angle)
+    return xp.stack([xy[..., 0] * cos - xy[..., 1] * sin, xy[..., 0] * sin + xy[..., 1] * cos], axis=-1)
+
+
 def _place_bev(local, boxes):
     """Offsets (N, K, 2) in each box's own axes rotated by its yaw and moved to its BEV centre."""
-    xp = namespace(boxes)
-    cos, sin = xp.cos(boxes[:, YAW])[:, None], xp.sin(boxes[:, YAW])[:, None]
-    x = local[..., 0] * cos - local[..., 1] * sin + boxes[:, None, X]
-    y = local[..., 0] * sin + local[..., 1] * cos + boxes[:, None, Y]
-    return xp.stack([x, y], axis=-1)
+    return rotate_bev(local, boxes[:, YAW][:, None]) + boxes[:, None, X:Y + 1]
 
 
 def box_corners(boxes):

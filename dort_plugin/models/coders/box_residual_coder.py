@@ -16,7 +16,7 @@ import math
 import torch
 
 from dort_plugin.registry import TASK_UTILS
-from dort_plugin.structures.boxes import limit_yaw
+from dort_plugin.structures.boxes import limit_yaw, rotate_bev
 
 
 @TASK_UTILS.register_module()
@@ -34,8 +34,8 @@ class BoxResidualCoder:
         yaw = limit_yaw(targets[:, 6:7] - boxes[:, 6:7])
         vel = targets[:, 7:9] - boxes[:, 7:9]
         if axes_yaw is not None:
-            pos = torch.cat([_turn(pos[:, :2], -axes_yaw), pos[:, 2:]], 1)
-            vel = _turn(vel, -axes_yaw)
+            pos = torch.cat([rotate_bev(pos[:, :2], -axes_yaw), pos[:, 2:]], 1)
+            vel = rotate_bev(vel, -axes_yaw)
         return torch.cat([pos, size, yaw, vel], dim=1)
 
     def decode(self, boxes: torch.Tensor, residuals: torch.Tensor,
@@ -43,16 +43,10 @@ class BoxResidualCoder:
         """Boxes (R, 9) moved by residuals (R, 9); exact inverse of :meth:`encode` (same ``axes_yaw``)."""
         pos, vel = residuals[:, 0:3], residuals[:, 7:9]
         if axes_yaw is not None:
-            pos = torch.cat([_turn(pos[:, :2], axes_yaw), pos[:, 2:]], 1)
-            vel = _turn(vel, axes_yaw)
+            pos = torch.cat([rotate_bev(pos[:, :2], axes_yaw), pos[:, 2:]], 1)
+            vel = rotate_bev(vel, axes_yaw)
         pos = boxes[:, 0:3] + pos
         size = boxes[:, 3:6] * torch.exp(residuals[:, 3:6].clamp(max=math.log(10.0)))
         yaw = limit_yaw(boxes[:, 6:7] + residuals[:, 6:7])
         vel = boxes[:, 7:9] + vel
         return torch.cat([pos, size, yaw, vel], dim=1)
-
-
-def _turn(xy: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """BEV vectors (R, 2) rotated counter-clockwise by ``angle`` (R,) radians."""
-    cos, sin = angle.cos(), angle.sin()
-    return torch.stack([xy[:, 0] * cos - xy[:, 1] * sin, xy[:, 0] * sin + xy[:, 1] * cos], 1)

@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from dort_plugin.registry import MODELS
+from dort_plugin.structures.boxes import rotate_bev
 from dort_plugin.structures.camera import project_points
 
 from .frustum_sampling import sample_lifted_frustum
@@ -116,9 +117,8 @@ class LocalVolumeRoIExtractor(nn.Module):
         heading = self.grid_yaw(boxes, cam2ref)
         if heading is None:
             return boxes[:, None, :3] + offsets
-        cos, sin = heading.cos()[:, None], heading.sin()[:, None]                   # (R, 1)
-        ox, oy, oz = offsets[None, :, 0], offsets[None, :, 1], offsets[None, :, 2]  # (1, P)
-        offsets = torch.stack([ox * cos - oy * sin, ox * sin + oy * cos, oz.expand(len(boxes), -1)], -1)
+        turned = rotate_bev(offsets[None, :, :2], heading[:, None])                   # (R, P, 2)
+        offsets = torch.cat([turned, offsets[None, :, 2:].expand(len(boxes), -1, -1)], -1)
         return boxes[:, None, :3] + offsets
 
     def forward(self, boxes: torch.Tensor, batch_idx: torch.Tensor, frustum: dict, batch: dict,
