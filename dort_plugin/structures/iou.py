@@ -198,24 +198,6 @@ def iou_3d_pair(a, b):
     return inter / max(union, 1e-9)
 
 
-@njit
-def _bounds_loop(a, b):
-    lower, upper = np.empty(len(a)), np.empty(len(a))
-    for i in range(len(a)):
-        lower[i], upper[i] = iou_3d_bounds_pair(a[i], b[i])
-    return lower, upper
-
-
-def iou_3d_bounds(a, b):
-    """:func:`iou_3d_bounds_pair` of ``a[i]`` and ``b[i]``: lower, upper (N,) with
-    ``lower <= iou_3d_aligned(a, b) <= upper`` (numpy boxes (N, 9))."""
-    a = np.ascontiguousarray(check_boxes(a, "a"), dtype=np.float64)
-    b = np.ascontiguousarray(check_boxes(b, "b"), dtype=np.float64)
-    if a.shape != b.shape:
-        raise ValueError(f"a {a.shape} and b {b.shape} must have the same shape")
-    return _bounds_loop(a, b)
-
-
 def close_pairs(xa, ya, ra, xb, yb, rb):
     """Index pairs ``(ia, ib)`` of circles that meet, in row-major order, and their squared centre
     distances (P,).

@@ -13,7 +13,7 @@ from dort_plugin.structures.iou import (
     convex_intersection_area,
     iou_3d,
     iou_3d_aligned,
-    iou_3d_bounds,
+    iou_3d_bounds_pair,
     iou_3d_pair,
 )
 
@@ -168,6 +168,11 @@ def test_empty_inputs():
     empty = np.zeros((0, 9))
     assert bev_iou(empty, box()).shape == (0, 1)
     assert iou_3d(box(), empty).shape == (1, 0)
+
+
+def iou_3d_bounds(a, b):
+    """The compiled pair bounds over rows: lower, upper (N,)."""
+    return np.array([iou_3d_bounds_pair(x, y) for x, y in zip(a, b)]).reshape(-1, 2).T
 
 
 def test_iou_3d_bounds_bracket_the_exact_iou():
