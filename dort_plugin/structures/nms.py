@@ -3,8 +3,8 @@
 * :func:`circle_nms`: BEV centre distance under a radius (CenterPoint's heads);
 * :func:`nms_bev`: class-aware rotated BEV IoU (the PGD head merging its cameras);
 * :func:`class_nms_3d`: class-aware exact 3D IoU on numpy boxes (the tracker's pre-processing),
-  one compiled loop: pairs whose BEV circles are apart are skipped and cheap IoU bounds decide
-  most of the others, so the polygon clipping runs on a few pairs and no IoU matrix is built.
+  one compiled loop: cheap IoU bounds decide most pairs, so the polygon clipping runs on a few
+  and no IoU matrix is built.
 
 All of them keep the best-scoring box and drop the lower-scoring ones it overlaps, then go on with
 the next box still kept (:func:`greedy_keep`). :func:`canonical_order` is the score order that
@@ -12,12 +12,9 @@ does not depend on the input's order (the tracker's, and the tracking metric's f
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 
-from dort_plugin.structures.boxes import L, W, X, Y
 from dort_plugin.structures.iou import bev_iou, iou_3d_bounds_pair, iou_3d_pair
 from dort_plugin.utils.jit import njit
 
@@ -109,21 +106,15 @@ def nms_bev(boxes: torch.Tensor, scores: torch.Tensor, labels: torch.Tensor,
 @njit
 def _class_nms(boxes, labels, iou_threshold):
     # The textbook greedy walk, compiled: each kept box suppresses the worse boxes of its class
-    # that it overlaps. Pairs whose circumscribed circles are apart never overlap; the cheap IoU
-    # bounds decide most of the rest, the polygon clipping the remainder.
+    # that it overlaps. The cheap IoU bounds decide most pairs (the upper bound is 0 once the
+    # circumscribed circles are apart), the polygon clipping the rest.
     n = len(boxes)
     suppressed = np.zeros(n, dtype=np.bool_)
-    reach = np.empty(n)
-    for i in range(n):
-        reach[i] = math.sqrt(boxes[i, L] ** 2 + boxes[i, W] ** 2) / 2
     for i in range(n):
         if suppressed[i]:
             continue
         for j in range(i + 1, n):
             if suppressed[j] or labels[j] != labels[i]:
-                continue
-            dx, dy = boxes[i, X] - boxes[j, X], boxes[i, Y] - boxes[j, Y]
-            if dx * dx + dy * dy >= (reach[i] + reach[j]) ** 2:
                 continue
             lower, upper = iou_3d_bounds_pair(boxes[i], boxes[j])
             if lower > iou_threshold or (upper > iou_threshold

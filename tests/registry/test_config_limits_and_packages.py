@@ -61,8 +61,15 @@ def test_yaml_reads_both_tuple_tags_and_no_other_python_tag(tmp_path):
     path = write(tmp_path, "t.yaml", "a: !!python/tuple [1, 2]\nb: !tuple [3]\n")
     assert Config.fromfile(path).to_dict() == dict(a=(1, 2), b=(3,))
     assert "!!python/tuple" in Config(dict(a=(1, 2))).to_text(".yaml")
-    # What mmengine's YAML reader does with our dump (the unsafe loader, on text we just wrote).
-    assert yaml.load(Config(dict(a=(1, (2,)))).to_text(".yaml"), Loader=yaml.Loader) == dict(a=(1, (2,)))
+    # A reader that knows the standard tuple tag (as mmengine's does) and no other Python tag gets
+    # the tuples back: our dump uses nothing else.
+    class TupleOnlyLoader(yaml.SafeLoader):
+        pass
+
+    TupleOnlyLoader.add_constructor("tag:yaml.org,2002:python/tuple",
+                                    lambda loader, node: tuple(loader.construct_sequence(node, deep=True)))
+    text = Config(dict(a=(1, (2,)))).to_text(".yaml")
+    assert yaml.load(text, Loader=TupleOnlyLoader) == dict(a=(1, (2,)))
     evil = write(tmp_path, "evil.yaml", "a: !!python/object/apply:os.system ['true']\n")
     with pytest.raises(ConfigError, match="evil.yaml: invalid YAML"):
         Config.fromfile(evil)
