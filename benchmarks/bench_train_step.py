@@ -17,7 +17,8 @@ the table gives
 Absolute times follow the machine's load; the ratios are measured in one run, each repeat
 interleaving the GEMM, the compute steps and the loader-fed iterations (medians over
 ``--repeats``), so a load that changes slowly affects all three alike. ``--baseline`` adds rows
-with the throughput levers of docs/results.md switched off, for before/after ratios in one run.
+with the throughput levers of docs/results.md switched off, for before/after ratios in one run;
+a config's two rows alternate repeat by repeat.
 
     OMP_NUM_THREADS=2 python benchmarks/bench_train_step.py [--repeats 5] [--baseline]
     python benchmarks/bench_train_step.py --levers [--repeats 9]  # each lever alone, interleaved
@@ -115,41 +116,48 @@ class Trainer:
         return counter.get_total_flops() / 1e9
 
 
-def measure(trainer: Trainer, repeats: int, steps: int, gemm_size: int) -> dict:
-    """Interleaved medians of the GEMM rate, the compute step, the loader-fed iteration and the
-    loader alone (seconds per batch it produces).
+class Measurement:
+    """Interleaved timings of one trainer: the GEMM rate, the compute step, the loader-fed iteration
+    and the loader alone (seconds per batch it produces); :meth:`round` adds one repeat of each.
 
     The compute steps run on batches fetched beforehand, new ones each repeat, so that compute and
     loader-fed iterations sample the same batches (DORT's work depends on the batch: it refines
     the proposals that match ground truth). The FLOPs are those of the first batch.
     """
-    batch = trainer.next_batch()
-    gflop = trainer.step_gflop(batch)
-    trainer.step(batch)  # warm-up (allocator, lazy initialisation)
-    prefetch = (trainer.loader.prefetch_factor or 0) if trainer.loader.num_workers else 0
-    gemm, compute, fed, alone = [], [], [], []
-    for _ in range(repeats):
-        gemm.append(gemm_gflops(gemm_size))
+
+    def __init__(self, trainer: Trainer):
+        self.trainer = trainer
+        batch = trainer.next_batch()
+        self.gflop = trainer.step_gflop(batch)
+        trainer.step(batch)  # warm-up (allocator, lazy initialisation)
+        self.gemm, self.compute, self.fed, self.alone = [], [], [], []
+
+    def round(self, steps: int, gemm_size: int) -> None:
+        trainer = self.trainer
+        prefetch = (trainer.loader.prefetch_factor or 0) if trainer.loader.num_workers else 0
+        self.gemm.append(gemm_gflops(gemm_size))
         for held in [trainer.next_batch() for _ in range(steps)]:
             start = time.perf_counter()
             trainer.step(held)
-            compute.append(time.perf_counter() - start)
+            self.compute.append(time.perf_counter() - start)
         for _ in range(prefetch):  # batches prefetched during the compute steps would come free
             trainer.next_batch()
         for _ in range(steps):
             start = time.perf_counter()
             trainer.step(trainer.next_batch())
             if not trainer.restarted:
-                fed.append(time.perf_counter() - start)
+                self.fed.append(time.perf_counter() - start)
         # The loader alone: the prefetched batches come at once, the others as fast as it makes them.
         start, restarted = time.perf_counter(), False
         for _ in range(steps + prefetch):
             trainer.next_batch()
             restarted |= trainer.restarted
         if not restarted:
-            alone.append((time.perf_counter() - start) / steps)
-    return dict(gflop=gflop, gemm=_median(gemm), compute=_median(compute), iter=_median(fed),
-                loader=_median(alone))
+            self.alone.append((time.perf_counter() - start) / steps)
+
+    def row(self) -> dict:
+        return dict(gflop=self.gflop, gemm=_median(self.gemm), compute=_median(self.compute),
+                    iter=_median(self.fed), loader=_median(self.alone))
 
 
 def _median(values: list) -> float:
@@ -189,11 +197,14 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
 
 
 def apply_levers(cfg: Config, baseline: bool) -> Config:
-    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary."""
+    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, and
+    the images normalised in the loader's worker, not in the model."""
     if baseline:
         for t in cfg.train_dataloader.dataset.pipeline:
             if t["type"] == "LoadMultiViewImages":
                 t["with_images"] = True
+            if t["type"] == "NormalizeMultiViewImages":
+                t["in_model"] = False
     return cfg
 
 
@@ -315,13 +326,21 @@ def main(argv=None) -> None:
         root = demo.ensure_dataset(root)
         rows = {}
         for name in args.configs:
+            # A config's row and its [levers off] row alternate repeat by repeat, so that the
+            # machine's slow speed swings (20-30 % here) fall on both alike.
+            measurements = {}
             for baseline in ((False, True) if args.baseline else (False,)):
                 label = name + (" [levers off]" if baseline else "")
                 with levers_off(baseline):
                     cfg = build_config(name, root, work / label.replace(" ", "_"), args.smoke,
                                        args.detector_checkpoint, baseline)
-                    rows[label] = measure(Trainer(cfg, work / "run"), args.repeats, args.steps, args.gemm_size)
-                print_table(rows, args)
+                    measurements[label] = (baseline, Measurement(Trainer(cfg, work / label.replace(" ", "_") / "run")))
+            for _ in range(args.repeats):
+                for baseline, measurement in measurements.values():
+                    with levers_off(baseline):  # a worker forked in this round gets the same code
+                        measurement.round(args.steps, args.gemm_size)
+            rows.update({label: m.row() for label, (_, m) in measurements.items()})
+            print_table(rows, args)
 
 
 if __name__ == "__main__":

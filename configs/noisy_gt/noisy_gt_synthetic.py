@@ -13,7 +13,7 @@ test_pipeline = [
     # min_points=1: boxes without lidar points are not evaluated (devkit), so none are proposed.
     dict(type='LoadAnnotations3D', classes={{_base_.class_names}}, min_points=1),
     dict(type='ImageAug3D', final_dim={{_base_.final_dim}}, is_train=False),
-    dict(type='NormalizeMultiViewImages'),
+    dict(type='NormalizeMultiViewImages', in_model=True),
     dict(type='PackDetInputs'),
 ]
 val_dataloader = dict(dataset=dict(pipeline=test_pipeline))

@@ -39,3 +39,17 @@ def test_float_images_still_use_the_formula():
     img = np.random.default_rng(2).uniform(0, 255, (1, 1, 3, 4, 3)).astype(np.float32)
     norm = NormalizeMultiViewImages()
     assert np.array_equal(norm({"img": img})["img"], (img[..., ::-1] - norm.mean) / norm.std)
+
+
+def test_in_model_keeps_uint8_and_packs_it_channels_first():
+    img = np.random.default_rng(3).integers(0, 256, (1, 2, 4, 6, 3), dtype=np.uint8)
+    results = NormalizeMultiViewImages(in_model=True)({"img": img})
+    assert results["img"] is img
+    results.update(frames=[{"token": "t", "timestamp": 0, "ego2global": np.eye(4)}], frame_valid=[True],
+                   intrinsics=np.zeros((1, 2, 3, 3)), ida=np.zeros((1, 2, 3, 3)), cam2ref=np.zeros((1, 2, 4, 4)),
+                   ref2cur=np.zeros((1, 4, 4)), bda=np.eye(4), time_offsets=np.zeros(1))
+    sample = PackDetInputs()(results)
+    assert sample["img"].dtype == torch.uint8 and sample["img"].is_contiguous()
+    assert torch.equal(sample["img"], torch.from_numpy(img.transpose(0, 1, 4, 2, 3).copy()))
+    assert sample["metas"]["img_norm"] == dict(mean=NormalizeMultiViewImages().mean.tolist(),
+                                               std=NormalizeMultiViewImages().std.tolist(), to_rgb=True)

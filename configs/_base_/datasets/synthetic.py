@@ -17,13 +17,13 @@ train_pipeline = [
     dict(type='BEVAug3D', rot_lim=(-22.5, 22.5), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
          flip_dy_ratio=0.5, is_train=True),
     dict(type='PointsToDepthTargets'),
-    dict(type='NormalizeMultiViewImages'),
+    dict(type='NormalizeMultiViewImages', in_model=True),
     dict(type='PackDetInputs'),
 ]
 test_pipeline = [
     dict(type='LoadMultiViewImages'),
     dict(type='ImageAug3D', final_dim=final_dim, is_train=False),
-    dict(type='NormalizeMultiViewImages'),
+    dict(type='NormalizeMultiViewImages', in_model=True),
     dict(type='PackDetInputs'),
 ]
 

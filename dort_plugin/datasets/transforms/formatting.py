@@ -15,7 +15,7 @@ def _f32(x) -> torch.Tensor:
 class PackDetInputs:
     """Converts the results dict to one sample of the batch (``collate`` stacks them).
 
-    Produces ``img`` (T, N, 3, H, W) float32 (when loaded), ``intrinsics`` / ``ida`` (T, N, 3, 3),
+    Produces ``img`` (T, N, 3, H, W) float32, or uint8 when the model normalises it (when loaded), ``intrinsics`` / ``ida`` (T, N, 3, 3),
     ``cam2ref`` (T, N, 4, 4), ``ref2cur`` (T, 4, 4), ``bda`` (4, 4), ``time_offsets`` (T,)
     float32, ``frame_valid`` (T,) bool, ``depth_gt`` (T, N, H, W) when computed, ``gt_boxes``
     (M, 9) float32 and ``gt_labels`` (M,) int64 when loaded, and ``metas``: ``sample_token``,
@@ -29,7 +29,9 @@ class PackDetInputs:
         info = results["frames"][0]
         sample = {}
         if "img" in results:  # absent when only the geometry was loaded
-            sample["img"] = _f32(np.asarray(results["img"]).transpose(0, 1, 4, 2, 3))
+            img = np.asarray(results["img"]).transpose(0, 1, 4, 2, 3)
+            # uint8: NormalizeMultiViewImages(in_model=True) left the normalisation to the model.
+            sample["img"] = torch.from_numpy(np.ascontiguousarray(img)) if img.dtype == np.uint8 else _f32(img)
         for key in self.GEOMETRY_KEYS:
             sample[key] = _f32(results[key])
         sample["frame_valid"] = torch.as_tensor(np.asarray(results["frame_valid"], dtype=bool))

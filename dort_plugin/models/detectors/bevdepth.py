@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from dort_plugin.models.base_detector import BaseDetector
+from dort_plugin.models.image_normalization import normalized_images
 from dort_plugin.registry import MODELS
 
 REQUIRED_KEYS = ("img", "intrinsics", "ida", "cam2ref", "ref2cur", "bda")
@@ -74,9 +75,10 @@ class BEVDepth(BaseDetector):
             state_dict[prefix + "bbox_head." + key[len(old):]] = state_dict.pop(key)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
-    def _frame(self, batch: dict, t: int) -> tuple:
-        """Image features, frustum and BEV map of frame ``t`` (in the current reference frame)."""
-        img = batch["img"][:, t]
+    def _frame(self, batch: dict, images: torch.Tensor, t: int) -> tuple:
+        """Image features, frustum and BEV map of frame ``t`` (in the current reference frame) from
+        the normalised ``images (B, T, N, 3, H, W)``."""
+        img = images[:, t]
         b, n = img.shape[:2]
         feats = self.img_neck(self.img_backbone(img.flatten(0, 1)))
         feats = feats.view(b, n, *feats.shape[1:])
@@ -103,11 +105,12 @@ class BEVDepth(BaseDetector):
         if batch["img"].shape[1] < self.num_frames:
             raise ValueError(f"BEVDepth: num_frames={self.num_frames} but the batch has "
                              f"{batch['img'].shape[1]} frames")
+        images = normalized_images(batch["img"], batch.get("metas"), "BEVDepth")
         per_frame = []
         for t in range(self.num_frames):
             past = t > 0 and self.detach_past
             with torch.no_grad() if past else contextlib.nullcontext():
-                per_frame.append(self._frame(batch, t))
+                per_frame.append(self._frame(batch, images, t))
         img_feats, frusta, bevs = zip(*per_frame)
         bev = torch.cat(bevs, dim=1)
         levels = list(self.bev_backbone(bev))

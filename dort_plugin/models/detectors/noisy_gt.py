@@ -113,8 +113,7 @@ class NoisyGTProposals(BaseDetector):
         """``img_feats (B, T, N, C, h, w)`` and ``stride`` with a backbone, else ``{}``."""
         if self.backbone is None:
             return {}
-        (img_feats,) = image_features(self.backbone, self.neck, require(batch, "img", "NoisyGTProposals"),
-                                      (self.stride,), "NoisyGTProposals")
+        (img_feats,) = image_features(self.backbone, self.neck, batch, (self.stride,), "NoisyGTProposals")
         return dict(img_feats=img_feats, stride=self.stride)
 
     def loss(self, batch: dict, feats: dict | None = None) -> dict:

@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from dort_plugin.models.base_detector import BaseDetector
+from dort_plugin.models.image_normalization import normalized_images
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.camera import augmented_intrinsics
 
@@ -24,19 +25,21 @@ def require(batch: dict, key: str, detector: str, hint: str = ""):
     return batch[key]
 
 
-def image_features(backbone: nn.Module, neck: nn.Module | None, img: torch.Tensor, strides: tuple,
+def image_features(backbone: nn.Module, neck: nn.Module | None, batch: dict, strides: tuple,
                    owner: str) -> list:
-    """Backbone (and neck) features of every image, checked against the expected strides.
+    """Backbone (and neck) features of every image of the batch, checked against the expected strides.
 
     Args:
         backbone, neck: modules; the neck (optional) returns one map or a list of maps.
-        img: ``(B, T, N, 3, H, W)``.
+        batch: needs ``img (B, T, N, 3, H, W)`` (float32, or uint8 with ``metas[b]['img_norm']``,
+            see ``models/image_normalization.py``).
         strides: expected stride of each returned level.
         owner: detector name for error messages.
 
     Returns:
         list over levels of ``(B, T, N, C, H / s, W / s)``.
     """
+    img = normalized_images(require(batch, "img", owner), batch.get("metas"), owner)
     B, T, N = img.shape[:3]
     x = backbone(img.flatten(0, 2))
     if neck is not None:
@@ -72,14 +75,14 @@ class PGD(BaseDetector):
         """Image features of every frame and camera.
 
         Args:
-            batch: needs ``img (B, T, N, 3, H, W)``.
+            batch: needs ``img (B, T, N, 3, H, W)`` (float32, or uint8 with ``metas[b]['img_norm']``).
 
         Returns:
             dict with ``img_feats (B, T, N, C, h, w)`` (the first level), ``mlvl_feats`` (list
             over the head's levels of ``(B, T, N, C, h_l, w_l)``) and ``stride`` (of the first
             level, image pixels per cell).
         """
-        mlvl = image_features(self.backbone, self.neck, require(batch, "img", "PGD"),
+        mlvl = image_features(self.backbone, self.neck, batch,
                               self.bbox_head.strides, "PGD")
         return dict(img_feats=mlvl[0], mlvl_feats=mlvl, stride=self.bbox_head.strides[0])
 
