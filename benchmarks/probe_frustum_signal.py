@@ -28,6 +28,10 @@ BEVDepth-style checkpoint, with nothing trained:
    (``current_only``): val centre error over all and over moving (> 0.5 m/s) proposals, with the
    paired differences over seeds. It asks whether a past frame holds anything the current one
    lacks once the head is fitted long enough, and how much of it a warp by each motion keeps.
+5. **Velocity signal.** Probe 4's fits with the velocity residual (the matched ground truth's
+   velocity minus the proposal's, the head's velocity outputs) as the target: val velocity error
+   (m/s) over all and over moving proposals. The current frame alone cannot know it; a past frame
+   warped by a motion shows the object displaced by the velocity's error times Δt.
 
     python benchmarks/probe_frustum_signal.py --checkpoint work_dirs/demo/detector/latest.pth
 
@@ -96,7 +100,8 @@ def matched_volumes(model, batch, feats) -> dict:
     Returns:
         ``current`` (M, C, Y, X), the current frame's volume; ``past`` {motion: (M, C, Y, X)}, the
         first past frame's volume sampled under each of ``MOTIONS`` (absent with one frame);
-        ``dt`` (M,) its time offset (s); ``error`` (M, 2) the centre error; ``speed`` (M,) the
+        ``dt`` (M,) its time offset (s); ``error`` (M, 2) the centre error; ``velocity_error``
+        (M, 2) the velocity error (NaN where the ground truth has none); ``speed`` (M,) the
         matched ground truth's speed (m/s).
     """
     props = model.get_proposals(batch, feats, training=False)
@@ -117,13 +122,15 @@ def matched_volumes(model, batch, feats) -> dict:
         extractor.motion = own_motion
     dt = batch["time_offsets"].to(boxes)[batch_idx][matched]
     return dict(current=volumes[:, 0], past=past, dt=dt[:, 1] if dt.shape[1] > 1 else dt[:, 0],
-                error=targets[matched, :2] - boxes[matched, :2], speed=targets[matched, 7:9].norm(dim=1))
+                error=targets[matched, :2] - boxes[matched, :2],
+                velocity_error=targets[matched, 7:9] - boxes[matched, 7:9], speed=targets[matched, 7:9].norm(dim=1))
 
 
 def concat_sets(parts: list) -> dict:
     """One :func:`matched_volumes` dict (float32) from a list of them."""
     cat = lambda key: torch.cat([p[key] for p in parts]).float()  # noqa: E731
     return dict(current=cat("current"), dt=cat("dt"), error=cat("error"), speed=cat("speed"),
+                velocity_error=cat("velocity_error"),
                 past={m: torch.cat([p["past"][m] for p in parts]).float() for m in parts[0]["past"]})
 
 
@@ -148,11 +155,13 @@ def ridge_readout(x_train, y_train, x_val, y_val, lam: float) -> dict:
 
 
 def fit_refine_net(net, train: tuple, y_train, val: tuple, y_val, loss: str, beta: float = 0.0,
-                   steps: int = 200, batch_size: int = 128, lr: float = 1e-3, seed: int = 0) -> dict:
-    """Fits a copy of ``net`` (RefineNet) to the BEV centre errors (M, 2) from cost volumes
-    :func:`cost_of` ``(*train)`` / ``(*val)``, built per batch; ``loss`` is ``'l1'`` or
-    ``'laplacian'`` (with ``beta``). Returns the val errors before and after, and the per-proposal
-    errors after (``errors``)."""
+                   steps: int = 200, batch_size: int = 128, lr: float = 1e-3, seed: int = 0,
+                   outputs: slice = slice(0, 2)) -> dict:
+    """Fits a copy of ``net`` (RefineNet) to the residuals (M, 2) from cost volumes :func:`cost_of`
+    ``(*train)`` / ``(*val)``, built per batch, with its ``outputs`` (0:2 the BEV centre, 7:9 the
+    velocity); ``loss`` is ``'l1'`` or ``'laplacian'`` (with ``beta``). Returns the val errors
+    before and after (``centre_error_*``, whatever the target), and the per-proposal errors after
+    (``errors``)."""
     from dort_plugin.models.losses import LaplacianLoss
     laplacian_loss = LaplacianLoss(beta=beta)
 
@@ -167,41 +176,57 @@ def fit_refine_net(net, train: tuple, y_train, val: tuple, y_val, loss: str, bet
         residuals, log_sigma = net(cost(train, idx))
         target = y_train[idx]
         if loss == "l1":
-            value = (residuals[:, :2] - target).abs().sum(1).mean()
+            value = (residuals[:, outputs] - target).abs().sum(1).mean()
         else:
-            value = laplacian_loss(residuals[:, :2], log_sigma[:, :2], target)
+            value = laplacian_loss(residuals[:, outputs], log_sigma[:, outputs], target)
         opt.zero_grad()
         value.backward()
         opt.step()
     net.eval()
     with torch.no_grad():
-        errors = (y_val - net(cost(val))[0][:, :2]).norm(dim=1)
+        errors = (y_val - net(cost(val))[0][:, outputs]).norm(dim=1)
     return dict(loss=loss, beta=beta, steps=steps, batch_size=batch_size,
                 centre_error_before=float(y_val.norm(dim=1).mean()), centre_error_after=float(errors.mean()),
                 errors=errors)
 
 
-def temporal_signal(net, train: dict, val: dict, seeds, steps: int, batch_size: int = 128) -> dict:
-    """Probe 4: the L1 fit from the current frame alone and from the past frame under each motion,
-    per seed; val centre errors over all and over moving proposals, and paired differences."""
+def finite_rows(data: dict, key: str) -> dict:
+    """The proposals of a :func:`concat_sets` dict whose ``key`` target is finite."""
+    keep = torch.isfinite(data[key]).all(1)
+    out = {k: v[keep] for k, v in data.items() if k != "past"}
+    return dict(out, past={m: v[keep] for m, v in data["past"].items()})
+
+
+def temporal_signal(net, train: dict, val: dict, seeds, steps: int, batch_size: int = 128,
+                    target: str = "error") -> dict:
+    """Probes 4 and 5: the L1 fit from the current frame alone and from the past frame under each
+    motion, per seed, to the ``target`` residual (``'error'``: the BEV centre, ``'velocity_error'``:
+    the velocity, with the head's velocity outputs); val errors over all and over moving
+    proposals, and paired differences."""
     from dort_plugin.analysis.statistics import mean_std, paired_difference
+
+    train, val = finite_rows(train, target), finite_rows(val, target)
+    if not len(train[target]) or not len(val[target]):
+        return dict(target=target, skipped=f"no train or val proposal with a finite {target}")
+    outputs = slice(7, 9) if target == "velocity_error" else slice(0, 2)
 
     inputs = {"current_only": lambda s: (s["current"], None, None)}
     inputs.update({m: (lambda s, m=m: (s["current"], s["past"][m], s["dt"])) for m in train["past"]})
     moving = val["speed"] > demo.MOVING_SPEED
     rows = {}
     for name, parts in inputs.items():
-        runs = [fit_refine_net(net, parts(train), train["error"], parts(val), val["error"], "l1",
-                               steps=steps, batch_size=batch_size, seed=seed) for seed in seeds]
+        runs = [fit_refine_net(net, parts(train), train[target], parts(val), val[target], "l1",
+                               steps=steps, batch_size=batch_size, seed=seed, outputs=outputs) for seed in seeds]
         rows[name] = dict(all=[r["centre_error_after"] for r in runs],
                           moving=[float(r["errors"][moving].mean()) for r in runs])
     pairs = [("gt", "current_only"), ("pred", "current_only"), ("static", "current_only"), ("pred", "static"),
              ("gt", "pred")]
     diffs = [dict(a=a, b=b, subset=sub, **paired_difference(rows[a][sub], rows[b][sub]))
              for a, b in pairs if a in rows and b in rows for sub in ("all", "moving")]
-    return dict(steps=steps, seeds=list(seeds), val_proposals=len(moving), val_moving=int(moving.sum()),
-                before=dict(all=float(val["error"].norm(dim=1).mean()),
-                            moving=float(val["error"][moving].norm(dim=1).mean())),
+    return dict(target=target, steps=steps, seeds=list(seeds), val_proposals=len(moving),
+                val_moving=int(moving.sum()),
+                before=dict(all=float(val[target].norm(dim=1).mean()),
+                            moving=float(val[target][moving].norm(dim=1).mean())),
                 rows={k: dict(v, all_mean=mean_std(v["all"]), moving_mean=mean_std(v["moving"]))
                       for k, v in rows.items()},
                 differences=diffs)
@@ -285,7 +310,7 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
                 raise SystemExit(f"probe_frustum_signal: the {split} split of {root} gave no batch")
             sets[split] = concat_sets(parts)
 
-    depth, readout, fits, temporal = None, [], [], None
+    depth, readout, fits, temporal, velocity = None, [], [], None, None
     if depth_rows:
         err = torch.tensor(depth_rows)
         depth = dict(boxes=len(err), mode_error_median=float(err[:, 0].abs().median()),
@@ -325,20 +350,26 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
             name = "L1" if r["loss"] == "l1" else f"Laplacian beta={r['beta']:g}"
             print(f"  {name:<20} val centre error {r['centre_error_before']:.3f} -> {r['centre_error_after']:.3f} m")
         if train["past"]:
-            temporal = temporal_signal(model.refine_head.net, train, val, args.seeds, args.temporal_steps,
-                                       fit_options.get("batch_size", 128))
+            temporal, velocity = (temporal_signal(model.refine_head.net, train, val, args.seeds,
+                                                  args.temporal_steps, fit_options.get("batch_size", 128), target)
+                                  for target in ("error", "velocity_error"))
             print_temporal(temporal)
+            print_temporal(velocity)
         else:
             print("temporal signal: skipped, the config has one frame")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(dict(checkpoint=args.checkpoint, depth=depth, readout=readout, refine_net_fits=fits,
-                           temporal_signal=temporal), f, indent=2)
+                           temporal_signal=temporal, velocity_signal=velocity), f, indent=2)
 
 
 def print_temporal(t: dict) -> None:
-    print(f"temporal signal: RefineNet fitted alone (L1, {t['steps']} steps, seeds {t['seeds']}) from the "
-          f"current frame or the past frame warped by each motion; val centre error (m), "
+    what, unit = ("velocity", "m/s") if t["target"] == "velocity_error" else ("temporal", "m")
+    if "skipped" in t:
+        print(f"{what} signal: skipped, {t['skipped']}")
+        return
+    print(f"{what} signal: RefineNet fitted alone (L1, {t['steps']} steps, seeds {t['seeds']}) from the "
+          f"current frame or the past frame warped by each motion; val {t['target']} ({unit}), "
           f"{t['val_proposals']} proposals ({t['val_moving']} moving), before "
           f"{t['before']['all']:.3f} / {t['before']['moving']:.3f}:")
     for name, r in t["rows"].items():

@@ -27,8 +27,10 @@ PRINTS = {
                         "[paper_tables] wrote"],
     "bench_synth.py": ["samples/s of CPU time", "static-assumption triangulation depth error, moving objects: median",
                        "saved "],
-    "probe_frustum_signal.py": ["depth at ", "ridge read-out of the BEV centre error", "Laplacian beta=1"],
+    "probe_frustum_signal.py": ["depth at ", "ridge read-out of the BEV centre error", "Laplacian beta=1",
+                                "velocity signal:"],
     "refinement_error.py": ["matched proposals on val", "centre error (m), proposal then each iteration",
+                            "true speed bin (m/s)",
                             "proposal error bin"],
 }
 # Given their smoke mode on other branches; until those are merged they may lack it here.
