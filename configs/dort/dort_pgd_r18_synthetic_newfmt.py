@@ -30,5 +30,6 @@ model = dict(
     proposal_checkpoint=None)
 custom_hooks = [dict(type=EMAHook, momentum=0.02)]
 train_dataloader.dataset.num_frames = num_frames
+train_dataloader.dataset.pipeline = train_pipeline  # with the depth targets PGD's own drops
 val_dataloader.dataset.num_frames = num_frames
 test_dataloader = val_dataloader

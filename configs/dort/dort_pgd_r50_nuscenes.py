@@ -26,6 +26,7 @@ model = dict(
     depth_loss_weight=3.0,
     proposal_checkpoint=None)
 # The dataset dicts of the base were built with its num_frames: set it there too.
-train_dataloader = dict(dataset=dict(num_frames=num_frames))
+# DORT's depth net learns from the lidar depth targets that the PGD detector's pipeline drops.
+train_dataloader = dict(dataset=dict(num_frames=num_frames, pipeline={{_base_.train_pipeline}}))
 val_dataloader = dict(dataset=dict(num_frames=num_frames))
 test_dataloader = val_dataloader

@@ -20,8 +20,21 @@ model = dict(
                    test_cfg=dict(nms_pre=200, score_thr=0.02, nms_thr=0.5, max_num=300)),
 )
 
-# One loader worker prepares the next batch (~0.2 s) while the main process trains.
-train_dataloader = dict(batch_size=2, num_workers=1)
+# PGD reads no depth targets: its loader does not project the lidar into the images (the
+# synthetic base pipeline without PointsToDepthTargets; an iteration 0.270 -> 0.254 s on 2 cores,
+# docs/results.md). DORT on PGD trains a depth net on them and restores the base pipeline.
+pgd_train_pipeline = [
+    dict(type='LoadMultiViewImages'),
+    dict(type='LoadAnnotations3D', classes={{_base_.class_names}}),
+    dict(type='ImageAug3D', final_dim={{_base_.final_dim}}, resize_lim=(0.88, 1.25), bot_pct_lim=(0.0, 0.0),
+         rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),
+    dict(type='BEVAug3D', rot_lim=(-22.5, 22.5), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
+         flip_dy_ratio=0.5, is_train=True),
+    dict(type='NormalizeMultiViewImages', in_model=True),
+    dict(type='PackDetInputs'),
+]
+# One loader worker prepares the next batch (~0.05 s) while the main process trains.
+train_dataloader = dict(batch_size=2, num_workers=1, dataset=dict(pipeline=pgd_train_pipeline))
 optim_wrapper = dict(optimizer=dict(lr=2e-3))
 param_scheduler = [
     dict(type='LinearLR', start_factor=0.01, begin=0, end=50, by_epoch=False),
