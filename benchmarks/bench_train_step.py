@@ -52,7 +52,8 @@ from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E4
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
-from dort_plugin.models.view_transformers.voxel_pooling import grid_size  # noqa: E402
+from dort_plugin.models.view_transformers.lss_view_transformer import LSSViewTransformer, frustum_points  # noqa: E402
+from dort_plugin.models.view_transformers.voxel_pooling import grid_size, voxel_pool  # noqa: E402
 from registry import Config  # noqa: E402
 
 CONFIGS = {
@@ -227,24 +228,42 @@ def _masked_voxel_pool(points, feats, xbound, ybound, zbound):
     return out.view(b, ny, nx, c).permute(0, 3, 1, 2).contiguous()
 
 
+def _strided_lift(depth, context):
+    """``LSSViewTransformer.splat``'s outer product before the channels-last context: the product
+    follows the permuted context's strides, so flattening it for the pooling copies it."""
+    return depth[..., None] * context.permute(0, 1, 3, 4, 2)[:, :, None]
+
+
+def _lift(depth, context):
+    return depth[..., None] * context.permute(0, 1, 3, 4, 2).contiguous()[:, :, None]
+
+
 @contextlib.contextmanager
 def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
-    normalisation, the masked voxel pooling and loader workers at the default priority."""
+    normalisation, the masked voxel pooling, the strided lift and loader workers at the default
+    priority."""
     if not baseline:
         yield
         return
     with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
             mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool), \
-            mock.patch("dort_plugin.engine.runner.lowest_priority", None):
+            mock.patch("dort_plugin.engine.runner.lowest_priority", None), \
+            mock.patch.object(LSSViewTransformer, "splat", _strided_splat):
         yield
+
+
+def _strided_splat(self, depth, context, intrinsics, ida, cam2target):
+    """``LSSViewTransformer.splat`` with :func:`_strided_lift`."""
+    b, n, d, h, w = depth.shape
+    pts = frustum_points(intrinsics, ida, cam2target, (h, w), self.stride, self.dbound)
+    return voxel_pool(pts.reshape(b, -1, 3), _strided_lift(depth, context).reshape(b, n * d * h * w, -1),
+                      self.xbound, self.ybound, self.zbound)
 
 
 def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
     """Each data / pooling lever against the code it replaced, interleaved, at the demo detector's
     sizes (one 2-frame, 6-camera 224x400 sample; its frustum of 2 x 6 x 40 x 14 x 25 points)."""
-    from dort_plugin.models.view_transformers.voxel_pooling import voxel_pool
-
     rng = np.random.default_rng(0)
     t, n, h, w, d = (1, 1, 16, 24, 4) if smoke else (2, 6, 224, 400, 40)
     img = rng.integers(0, 256, (t, n, h, w, 3), dtype=np.uint8)
@@ -261,9 +280,16 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
     def pool(fn):
         fn(points, feats, *bounds).sum().backward()
 
+    depth = torch.rand(2, n, d, max(h // 16, 1), max(w // 16, 1)).softmax(2).requires_grad_()
+    context = torch.randn(2, n, 32, *depth.shape[-2:], requires_grad=True)
+
+    def lift(fn):
+        fn(depth, context).reshape(2, -1, 32).sum().backward()
+
     cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
                                               lambda: pack(norm._normalise(img))),
-             "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool))}
+             "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool)),
+             "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(_lift))}
     print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
     for name, (before, after) in cases.items():
         times = {before: [], after: []}

@@ -125,7 +125,9 @@ class LSSViewTransformer(nn.Module):
         """
         b, n, d, h, w = depth.shape
         pts = frustum_points(intrinsics, ida, cam2target, (h, w), self.stride, self.dbound)
-        lifted = depth[..., None] * context.permute(0, 1, 3, 4, 2)[:, :, None]  # (B, N, D, h, w, C)
+        # Context channels-last first (a small copy): the product is then laid out as (B, N, D, h, w, C)
+        # and flattens for the pooling without copying the D-times larger tensor (same values).
+        lifted = depth[..., None] * context.permute(0, 1, 3, 4, 2).contiguous()[:, :, None]
         return voxel_pool(pts.reshape(b, -1, 3), lifted.reshape(b, n * d * h * w, -1),
                           self.xbound, self.ybound, self.zbound)
 
