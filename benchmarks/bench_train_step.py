@@ -52,6 +52,7 @@ from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E4
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
+from dort_plugin.models.view_transformers import lss_view_transformer  # noqa: E402
 from dort_plugin.models.view_transformers.lss_view_transformer import LSSViewTransformer, frustum_points  # noqa: E402
 from dort_plugin.models.view_transformers.voxel_pooling import grid_size, voxel_pool  # noqa: E402
 from registry import Config  # noqa: E402
@@ -254,11 +255,12 @@ def levers_off(baseline: bool):
 
 
 def _strided_splat(self, depth, context, intrinsics, ida, cam2target):
-    """``LSSViewTransformer.splat`` with :func:`_strided_lift`."""
+    """``LSSViewTransformer.splat`` with :func:`_strided_lift` (and the module's ``voxel_pool``, which
+    :func:`levers_off` replaces too)."""
     b, n, d, h, w = depth.shape
     pts = frustum_points(intrinsics, ida, cam2target, (h, w), self.stride, self.dbound)
-    return voxel_pool(pts.reshape(b, -1, 3), _strided_lift(depth, context).reshape(b, n * d * h * w, -1),
-                      self.xbound, self.ybound, self.zbound)
+    lifted = _strided_lift(depth, context).reshape(b, n * d * h * w, -1)
+    return lss_view_transformer.voxel_pool(pts.reshape(b, -1, 3), lifted, self.xbound, self.ybound, self.zbound)
 
 
 def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
