@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import statistics
 import sys
 import tempfile
@@ -184,6 +185,8 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
     if not name.startswith("dort"):
         cfg = Config.fromfile(str(CONFIGS[name]))
         demo._set_root(cfg, root)
+        if baseline and name == "pgd_r18":  # PGD's pipeline before it dropped the depth targets
+            cfg.train_dataloader.dataset.pipeline = copy.deepcopy(cfg.train_pipeline)
         if smoke:
             smoke_sizes(cfg)
         return apply_levers(cfg, baseline)
@@ -200,7 +203,8 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
 
 def apply_levers(cfg: Config, baseline: bool) -> Config:
     """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, and
-    the images normalised in the loader's worker, not in the model."""
+    the images normalised in the loader's worker, not in the model (PGD's depth targets come back
+    in :func:`build_config`)."""
     if baseline:
         for t in cfg.train_dataloader.dataset.pipeline:
             if t["type"] == "LoadMultiViewImages":
