@@ -54,7 +54,11 @@ from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
 from dort_plugin.models.view_transformers import lss_view_transformer  # noqa: E402
-from dort_plugin.models.view_transformers.lss_view_transformer import LSSViewTransformer, frustum_points  # noqa: E402
+from dort_plugin.models.view_transformers.lss_view_transformer import (  # noqa: E402
+    LSSViewTransformer,
+    frustum_points,
+    lift_frustum,
+)
 from dort_plugin.models.view_transformers.voxel_pooling import grid_size, voxel_pool  # noqa: E402
 from registry import Config  # noqa: E402
 
@@ -239,10 +243,6 @@ def _strided_lift(depth, context):
     return depth[..., None] * context.permute(0, 1, 3, 4, 2)[:, :, None]
 
 
-def _lift(depth, context):
-    return depth[..., None] * context.permute(0, 1, 3, 4, 2).contiguous()[:, :, None]
-
-
 @contextlib.contextmanager
 def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
@@ -295,7 +295,7 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
     cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
                                               lambda: pack(norm._normalise(img))),
              "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool)),
-             "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(_lift))}
+             "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(lift_frustum))}
     print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
     for name, (before, after) in cases.items():
         times = {before: [], after: []}

@@ -59,6 +59,13 @@ def frustum_points(intrinsics: torch.Tensor, ida: torch.Tensor, cam2target: torc
     return pts.view(*lead, *pix.shape)
 
 
+def lift_frustum(depth: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    """The outer product ``depth (B, N, D, h, w)`` x ``context (B, N, C, h, w)`` ->
+    ``(B, N, D, h, w, C)``, laid out so that it flattens for the pooling without a copy: the
+    context goes channels-last first (a D-times smaller copy than the product's)."""
+    return depth[..., None] * context.permute(0, 1, 3, 4, 2).contiguous()[:, :, None]
+
+
 @MODELS.register_module()
 class LSSViewTransformer(nn.Module):
     """Depth net + lift + voxel pooling (BEVDepth's ``LSSFPN`` without its image trunk).
@@ -125,9 +132,7 @@ class LSSViewTransformer(nn.Module):
         """
         b, n, d, h, w = depth.shape
         pts = frustum_points(intrinsics, ida, cam2target, (h, w), self.stride, self.dbound)
-        # Context channels-last first (a small copy): the product is then laid out as (B, N, D, h, w, C)
-        # and flattens for the pooling without copying the D-times larger tensor (same values).
-        lifted = depth[..., None] * context.permute(0, 1, 3, 4, 2).contiguous()[:, :, None]
+        lifted = lift_frustum(depth, context)
         return voxel_pool(pts.reshape(b, -1, 3), lifted.reshape(b, n * d * h * w, -1),
                           self.xbound, self.ybound, self.zbound)
 
