@@ -53,6 +53,7 @@ from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E4
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
+from dort_plugin.models.refine_heads.recurrent_refine_head import RecurrentRefineHead  # noqa: E402
 from dort_plugin.models.view_transformers import lss_view_transformer  # noqa: E402
 from dort_plugin.models.view_transformers.lss_view_transformer import (  # noqa: E402
     LSSViewTransformer,
@@ -60,6 +61,7 @@ from dort_plugin.models.view_transformers.lss_view_transformer import (  # noqa:
     lift_frustum,
 )
 from dort_plugin.models.view_transformers.voxel_pooling import grid_size, voxel_pool  # noqa: E402
+from dort_plugin.registry import MODELS  # noqa: E402
 from registry import Config  # noqa: E402
 
 CONFIGS = {
@@ -67,6 +69,7 @@ CONFIGS = {
     "pgd_r18": REPO / "configs" / "pgd" / "pgd_r18_synthetic.py",
     "dort_bevdepth_r18 (cached)": demo.DORT_CONFIG,
 }
+REFINEMENT_BASE = REPO / "configs" / "dort" / "_base_" / "refinement.py"
 SMOKE_IMAGE = (192, 112)  # (width, height)
 
 
@@ -246,16 +249,26 @@ def _strided_lift(depth, context):
 @contextlib.contextmanager
 def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
-    normalisation, the masked voxel pooling, the strided lift and loader workers at the default
-    priority."""
+    normalisation, the masked voxel pooling, the strided lift, loader workers at the default
+    priority and RefineNet on the concatenated cost volumes."""
     if not baseline:
         yield
         return
     with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
             mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool), \
             mock.patch("dort_plugin.engine.runner.lowest_priority", None), \
-            mock.patch.object(LSSViewTransformer, "splat", _strided_splat):
+            mock.patch.object(LSSViewTransformer, "splat", _strided_splat), \
+            mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost):
         yield
+
+
+_cost_parts = RecurrentRefineHead.cost_parts
+
+
+def _concatenated_cost(self, volumes, time_offsets):
+    """``RecurrentRefineHead.cost_parts`` before the lever: the cost volumes concatenated, which
+    RefineNet's first convolutions then read whole."""
+    return _cost_parts(self, volumes, time_offsets).dense()
 
 
 def _strided_splat(self, depth, context, intrinsics, ida, cam2target):
@@ -269,7 +282,8 @@ def _strided_splat(self, depth, context, intrinsics, ida, cam2target):
 
 def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
     """Each data / pooling lever against the code it replaced, interleaved, at the demo detector's
-    sizes (one 2-frame, 6-camera 224x400 sample; its frustum of 2 x 6 x 40 x 14 x 25 points)."""
+    sizes (one 2-frame, 6-camera 224x400 sample; its frustum of 2 x 6 x 40 x 14 x 25 points), and
+    the refinement's at the demo DORT's (a batch of 2 x 50 proposals, 2 frames, 32 channels)."""
     rng = np.random.default_rng(0)
     t, n, h, w, d = (1, 1, 16, 24, 4) if smoke else (2, 6, 224, 400, 40)
     img = rng.integers(0, 256, (t, n, h, w, 3), dtype=np.uint8)
@@ -292,10 +306,22 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
     def lift(fn):
         fn(depth, context).reshape(2, -1, 32).sum().backward()
 
+    head_cfg = Config.fromfile(str(REFINEMENT_BASE)).synthetic_refine_head.to_dict()
+    grid = (2, 3, 3) if smoke else (8, 12, 12)
+    head = MODELS.build(dict(head_cfg, in_channels=32, spatial_size=grid[1:]))
+    volumes = torch.randn(4 if smoke else 100, 2, 32, *grid)
+    time_offsets = torch.tensor([0.0, 0.5]).expand(volumes.shape[0], 2)
+
+    def refine(cost_of):
+        residuals, log_sigma = head.net(cost_of(volumes, time_offsets))
+        (residuals.sum() + log_sigma.sum()).backward()
+
     cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
                                               lambda: pack(norm._normalise(img))),
              "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool)),
-             "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(lift_frustum))}
+             "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(lift_frustum)),
+             # RefineNet on the concatenated cost volumes against their parts (cost_volume.py)
+             "RefineNet, forward + backward": (lambda: refine(head.cost_volumes), lambda: refine(head.cost_parts))}
     print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
     for name, (before, after) in cases.items():
         times = {before: [], after: []}

@@ -17,6 +17,7 @@ from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
 
+from .cost_volume import CostVolume
 from .fusion import FUSIONS, fuse_estimates, fusion_weights
 from .refine_net import DecoupledRefineNet, RefineNet
 
@@ -72,21 +73,23 @@ class RecurrentRefineHead(nn.Module):
         self.fusion = fusion
         self.loss_refine = MODELS.build(loss_refine)
 
+    def cost_parts(self, volumes: torch.Tensor, time_offsets: torch.Tensor) -> CostVolume:
+        """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> the R x T cost volumes, in their parts."""
+        extra = None
+        if self.cost == "concat_corr":
+            extra = F.cosine_similarity(volumes[:, :1].expand_as(volumes), volumes, dim=2, eps=1e-6)[:, :, None]
+        return CostVolume(volumes, time_offsets, extra)
+
     def cost_volumes(self, volumes: torch.Tensor, time_offsets: torch.Tensor) -> torch.Tensor:
         """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1 [+ 1], Z, Y, X) cost volumes."""
-        R, T = volumes.shape[:2]
-        current = volumes[:, :1].expand_as(volumes)
-        dt = time_offsets[:, :, None, None, None, None].expand(R, T, 1, *volumes.shape[3:])
-        parts = [current, volumes, dt.to(volumes)]
-        if self.cost == "concat_corr":
-            parts.append(F.cosine_similarity(current, volumes, dim=2, eps=1e-6)[:, :, None])
-        return torch.cat(parts, dim=2).flatten(0, 1)
+        return self.cost_parts(volumes, time_offsets).dense()
 
     def refine_once(self, boxes, volumes, time_offsets, frame_valid, axes_yaw=None):
         """One iteration: per-frame residuals and log σ (R, T, 9), and the fused update
         (residuals in the volumes' axes, turned by ``axes_yaw`` (R,) from the reference frame's)."""
         R, T = volumes.shape[:2]
-        residuals, log_sigma = self.net(self.cost_volumes(volumes, time_offsets))
+        # In parts: RefineNet's first convolutions read them without the concatenation (cost_volume.py).
+        residuals, log_sigma = self.net(self.cost_parts(volumes, time_offsets))
         code = self.coder.code_size
         residuals, log_sigma = residuals.view(R, T, code), log_sigma.view(R, T, code)
         fused = fuse_estimates(residuals, log_sigma, frame_valid, self.fusion)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from .cost_volume import CostVolume
+
 POOLINGS = ("flatten", "mean")
 # log σ is squashed smoothly into [-3, 3] (σ from 0.05 to 20 in the units of each residual): an
 # unbounded log σ runs to -inf on the residuals the net fits exactly (the Laplacian NLL rewards
@@ -29,7 +31,8 @@ LOG_SIGMA_BOUND = 3.0
 
 class ResidualBlock(nn.Module):
     """Two 3x3 (3x3x3 with ``dims=3``) convolutions with BatchNorm and a (projected when needed)
-    identity shortcut."""
+    identity shortcut. The input is a tensor or, for the first block, a :class:`CostVolume`, whose
+    convolutions are computed by parts (``cost_volume.py``)."""
 
     def __init__(self, in_channels: int, out_channels: int, dims: int = 2):
         super().__init__()
@@ -44,12 +47,19 @@ class ResidualBlock(nn.Module):
             conv(in_channels, out_channels, 1, bias=False), norm(out_channels))
 
     def forward(self, x):
-        y = torch.relu(self.bn1(self.conv1(x)))
-        return torch.relu(self.bn2(self.conv2(y)) + self.shortcut(x))
+        if isinstance(x, CostVolume):
+            y = x.conv(self.conv1.weight, padding=self.conv1.padding)
+            shortcut = (self.shortcut[1](x.conv(self.shortcut[0].weight)) if isinstance(self.shortcut, nn.Sequential)
+                        else x.dense())
+        else:
+            y, shortcut = self.conv1(x), self.shortcut(x)
+        y = torch.relu(self.bn1(y))
+        return torch.relu(self.bn2(self.conv2(y)) + shortcut)
 
 
 class RefineNet(nn.Module):
-    """Cost volume (R, C_in, Z, Y, X) -> residuals (R, 9) and log σ (R, 9).
+    """Cost volume (R, C_in, Z, Y, X), or a :class:`CostVolume` of R' objects x T frames
+    (R = R' * T), -> residuals (R, 9) and log σ (R, 9).
 
     Args:
         in_channels: channels of the cost volume.
@@ -92,13 +102,24 @@ class RefineNet(nn.Module):
         nn.init.zeros_(self.out.bias)
         self.code_size = code_size
 
-    def forward(self, volume: torch.Tensor):
-        bev = self.blocks3d(volume).mean(dim=2)       # [3D blocks,] average over height: (R, C, Y, X)
+    def forward(self, volume):
+        if len(self.blocks3d):
+            bev = self.blocks3d(volume).mean(dim=2)    # 3D blocks, then average over height: (R, C, Y, X)
+        else:
+            bev = average_height(volume)
         feat = self.blocks(bev)
         feat = feat.flatten(1) if self.pooling == "flatten" else feat.mean(dim=(2, 3))  # (R, C' [* Y * X])
         out = self.out(self.mlp(feat))
         log_sigma = LOG_SIGMA_BOUND * torch.tanh(out[:, self.code_size:] / LOG_SIGMA_BOUND)
         return out[:, :self.code_size], log_sigma
+
+
+def average_height(volume):
+    """A cost volume's mean over Z: a tensor (R, C, Z, Y, X) -> (R, C, Y, X); a :class:`CostVolume`
+    is averaged in its parts (once: an averaged one passes through)."""
+    if isinstance(volume, CostVolume):
+        return volume if volume.frames.dim() == 5 else volume.mean_height()
+    return volume.mean(dim=2)
 
 
 class DecoupledRefineNet(nn.Module):
@@ -124,7 +145,9 @@ class DecoupledRefineNet(nn.Module):
         order = torch.tensor([i for g in groups for i in g])
         self.register_buffer("inverse_order", torch.argsort(order), persistent=False)
 
-    def forward(self, volume: torch.Tensor):
+    def forward(self, volume):
+        if isinstance(volume, CostVolume) and not any(len(net.blocks3d) for net in self.nets):
+            volume = average_height(volume)        # once for all the nets
         outs = [net(volume) for net in self.nets]
         residuals = torch.cat([r for r, _ in outs], dim=1)[:, self.inverse_order]
         log_sigma = torch.cat([s for _, s in outs], dim=1)[:, self.inverse_order]
