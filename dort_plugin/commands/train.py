@@ -1,6 +1,7 @@
 """``dort train CONFIG``: train a detector (single process, or DDP under ``torchrun``)."""
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 
@@ -42,7 +43,14 @@ def run(args) -> int:
                   f"checkpoint saved to {stop.checkpoint}; {resume_hint}", file=sys.stderr)
         return 128 + stop.signum  # as a shell reports a process killed by that signal
     finally:
+        work_dir = runner.work_dir
+        # The DDP wrapper's reducer holds the process group: free it (and the runner, whose hooks
+        # refer back to it) while the interpreter is whole, so that destroying the group joins
+        # gloo's threads now, not during the interpreter's teardown, where they can abort
+        # ("terminate called without an active exception").
+        del runner
+        gc.collect()
         dist.cleanup()
     if main:
-        print(f"training finished: {runner.work_dir / 'latest.pth'}")
+        print(f"training finished: {work_dir / 'latest.pth'}")
     return 0
