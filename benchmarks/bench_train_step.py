@@ -250,7 +250,8 @@ def _strided_lift(depth, context):
 def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
     normalisation, the masked voxel pooling, the strided lift, loader workers at the default
-    priority and RefineNet on the concatenated cost volumes."""
+    priority, RefineNet on the concatenated cost volumes and the local volume's samples gathered
+    corner by corner, then averaged over cameras by ``index_add``."""
     if not baseline:
         yield
         return
@@ -258,7 +259,8 @@ def levers_off(baseline: bool):
             mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool), \
             mock.patch("dort_plugin.engine.runner.lowest_priority", None), \
             mock.patch.object(LSSViewTransformer, "splat", _strided_splat), \
-            mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost):
+            mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost), \
+            mock.patch("dort_plugin.models.roi_extractors.local_volume.pool_lifted_frustum", _gathered_pool):
         yield
 
 
@@ -278,6 +280,41 @@ def _strided_splat(self, depth, context, intrinsics, ida, cam2target):
     pts = frustum_points(intrinsics, ida, cam2target, (h, w), self.stride, self.dbound)
     lifted = _strided_lift(depth, context).reshape(b, n * d * h * w, -1)
     return lss_view_transformer.voxel_pool(pts.reshape(b, -1, 3), lifted, self.xbound, self.ybound, self.zbound)
+
+
+def _gathered_sample(depth, context, view_index, coords):
+    """``sample_lifted_frustum`` before ``embedding_bag``: the four image corners gathered and
+    weighted one by one, each an (M, C) intermediate."""
+    num_views, num_bins, h, w = depth.shape
+    ctx_flat = context.permute(0, 2, 3, 1).reshape(num_views * h * w, context.shape[1])
+    depth_flat = depth.reshape(-1)
+    u, v, d = coords.unbind(-1)
+    u0, v0, d0 = u.floor(), v.floor(), d.floor()
+    out = coords.new_zeros(coords.shape[0], context.shape[1])
+    for du in (0, 1):
+        uu, wu = u0 + du, (u - u0) if du else (1 - (u - u0))
+        for dv in (0, 1):
+            vv, wv = v0 + dv, (v - v0) if dv else (1 - (v - v0))
+            inside = (uu >= 0) & (uu <= w - 1) & (vv >= 0) & (vv <= h - 1)
+            pixel = (vv.clamp(0, h - 1) * w + uu.clamp(0, w - 1)).long()
+            dep = coords.new_zeros(coords.shape[0])
+            for dd in (0, 1):
+                kk, wk = d0 + dd, (d - d0) if dd else (1 - (d - d0))
+                ok = (kk >= 0) & (kk <= num_bins - 1)
+                flat = (view_index * num_bins + kk.clamp(0, num_bins - 1).long()) * (h * w) + pixel
+                dep = dep + torch.where(ok, wk * depth_flat[flat], dep.new_zeros(()))
+            weight = torch.where(inside, wu * wv, wu.new_zeros(())) * dep
+            out = out + weight[:, None] * ctx_flat[view_index * (h * w) + pixel]
+    return out
+
+
+def _gathered_pool(depth, context, view_index, coords, bag, num_bags, weight):
+    """``pool_lifted_frustum`` as ``LocalVolumeRoIExtractor`` used it before: every (point, camera)
+    sample materialised, summed per point by ``index_add`` and divided by its number of cameras
+    (``weight`` is that 1 / count)."""
+    samples = _gathered_sample(depth, context, view_index, coords)
+    summed = samples.new_zeros(num_bags, samples.shape[1]).index_add(0, bag, samples)
+    return summed / torch.bincount(bag, minlength=num_bags).clamp(min=1).to(summed)[:, None]
 
 
 def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:

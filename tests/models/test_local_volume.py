@@ -6,6 +6,7 @@ import torch
 import torch.nn.functional as F
 
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor, sample_lifted_frustum
+from dort_plugin.models.roi_extractors.frustum_sampling import pool_lifted_frustum
 
 STRIDE, H, W = 16, 224, 400
 h, w = H // STRIDE, W // STRIDE
@@ -32,6 +33,42 @@ def test_sampling_equals_grid_sample_on_the_materialised_frustum(device):
                                      align_corners=True, padding_mode="zeros").view(C)
                        for i in range(500)])
     assert torch.allclose(ours, ref, atol=1e-6)
+
+
+def test_pooled_bags_are_the_weighted_sums_of_the_samples_with_their_gradients(device):
+    """``pool_lifted_frustum`` (one fused embedding_bag) against the materialised frustum sampled by
+    ``grid_sample``, weighted and summed per bag by ``index_add``: values and both gradients."""
+    g = torch.Generator().manual_seed(1)
+    depth = torch.rand(3, D, h, w, generator=g, dtype=torch.float64)
+    context = torch.rand(3, C, h, w, generator=g, dtype=torch.float64)
+    m = 300
+    coords = torch.stack([torch.rand(m, generator=g, dtype=torch.float64) * (w + 2) - 1.5,
+                          torch.rand(m, generator=g, dtype=torch.float64) * (h + 2) - 1.5,
+                          torch.rand(m, generator=g, dtype=torch.float64) * (D + 2) - 1.5], -1)
+    view = torch.randint(0, 3, (m,), generator=g)
+    bag = torch.randint(0, 120, (m,), generator=g).sort().values      # 120 bags, some of them empty
+    weight = torch.rand(m, generator=g, dtype=torch.float64)
+
+    def reference(dep, ctx):
+        volume = dep[:, None] * ctx[:, :, None]                                    # (V, C, D, h, w)
+        grid = torch.stack([2 * coords[:, 0] / (w - 1) - 1, 2 * coords[:, 1] / (h - 1) - 1,
+                            2 * coords[:, 2] / (D - 1) - 1], -1)
+        samples = torch.stack([F.grid_sample(volume[view[i]][None], grid[i].view(1, 1, 1, 1, 3),
+                                             align_corners=True, padding_mode="zeros").view(C)
+                               for i in range(m)])
+        return torch.zeros(120, C, dtype=torch.float64).index_add(0, bag, weight[:, None] * samples)
+
+    dep, ctx = depth.clone().requires_grad_(), context.clone().requires_grad_()
+    ref = reference(dep, ctx)
+    ref_grads = torch.autograd.grad((ref * ref.detach()).sum(), (dep, ctx))
+    dep_d, ctx_d = depth.to(device).requires_grad_(), context.to(device).requires_grad_()
+    ours = pool_lifted_frustum(dep_d, ctx_d, view.to(device), coords.to(device), bag.to(device), 120,
+                               weight.to(device))
+    grads = torch.autograd.grad((ours * ours.detach()).sum(), (dep_d, ctx_d))
+    assert ours.shape == (120, C) and (ours.cpu()[torch.bincount(bag, minlength=120) == 0] == 0).all()
+    assert torch.allclose(ours.cpu(), ref, rtol=0, atol=1e-12)
+    for a, b in zip(grads, ref_grads):
+        assert torch.allclose(a.cpu(), b, rtol=0, atol=1e-12)
 
 
 def forward_camera(height=1.5):

@@ -34,7 +34,7 @@ from dort_plugin.registry import MODELS
 from dort_plugin.structures.boxes import rotate_bev
 from dort_plugin.structures.camera import project_points
 
-from .frustum_sampling import sample_lifted_frustum
+from .frustum_sampling import pool_lifted_frustum
 
 MOTIONS = ("pred", "static", "gt")
 AXES = ("ego", "camera", "yaw")
@@ -164,15 +164,15 @@ class LocalVolumeRoIExtractor(nn.Module):
         d = (z - dmin) / step - 0.5
         visible = in_front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1) & (d >= 0) & (d <= D - 1)
 
-        r, t, n, p = visible.nonzero(as_tuple=True)
+        # (point, camera) pairs in the order of the points, (r, t, p), each point's cameras together:
+        # a point's volume cell is the mean of its cameras' samples, one bag of the pooling.
+        r, t, p, n = visible.permute(0, 1, 3, 2).nonzero(as_tuple=True)
         view = (batch_idx[r] * T + t) * N + n
         coords = torch.stack([u[r, t, n, p], v[r, t, n, p], d[r, t, n, p]], -1)
-        samples = sample_lifted_frustum(depth.reshape(B * T * N, D, h, w),
-                                        context.reshape(B * T * N, C, h, w), view, coords)
         slot = (r * T + t) * P + p
-        summed = context.new_zeros(R * T * P, C).index_add(0, slot, samples)
-        count = visible.sum(2).reshape(-1).to(summed)                               # cameras per point
-        volume = summed / count.clamp(min=1)[:, None]
+        count = visible.sum(2).reshape(-1)                                           # cameras per point
+        volume = pool_lifted_frustum(depth.reshape(B * T * N, D, h, w), context.reshape(B * T * N, C, h, w),
+                                     view, coords, slot, R * T * P, 1.0 / count[slot].to(coords))
         volume = volume.reshape(R, T, *self.grid_shape, C).permute(0, 1, 5, 2, 3, 4).contiguous()
         valid = (count > 0).reshape(R, T, *self.grid_shape)
         return volume, valid
