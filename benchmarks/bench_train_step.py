@@ -54,6 +54,7 @@ from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
 from dort_plugin.models.refine_heads.recurrent_refine_head import RecurrentRefineHead  # noqa: E402
+from dort_plugin.models.roi_extractors.frustum_sampling import frustum_corners  # noqa: E402
 from dort_plugin.models.view_transformers import lss_view_transformer  # noqa: E402
 from dort_plugin.models.view_transformers.lss_view_transformer import (  # noqa: E402
     LSSViewTransformer,
@@ -283,28 +284,14 @@ def _strided_splat(self, depth, context, intrinsics, ida, cam2target):
 
 
 def _gathered_sample(depth, context, view_index, coords):
-    """``sample_lifted_frustum`` before ``embedding_bag``: the four image corners gathered and
-    weighted one by one, each an (M, C) intermediate."""
-    num_views, num_bins, h, w = depth.shape
-    ctx_flat = context.permute(0, 2, 3, 1).reshape(num_views * h * w, context.shape[1])
-    depth_flat = depth.reshape(-1)
-    u, v, d = coords.unbind(-1)
-    u0, v0, d0 = u.floor(), v.floor(), d.floor()
-    out = coords.new_zeros(coords.shape[0], context.shape[1])
-    for du in (0, 1):
-        uu, wu = u0 + du, (u - u0) if du else (1 - (u - u0))
-        for dv in (0, 1):
-            vv, wv = v0 + dv, (v - v0) if dv else (1 - (v - v0))
-            inside = (uu >= 0) & (uu <= w - 1) & (vv >= 0) & (vv <= h - 1)
-            pixel = (vv.clamp(0, h - 1) * w + uu.clamp(0, w - 1)).long()
-            dep = coords.new_zeros(coords.shape[0])
-            for dd in (0, 1):
-                kk, wk = d0 + dd, (d - d0) if dd else (1 - (d - d0))
-                ok = (kk >= 0) & (kk <= num_bins - 1)
-                flat = (view_index * num_bins + kk.clamp(0, num_bins - 1).long()) * (h * w) + pixel
-                dep = dep + torch.where(ok, wk * depth_flat[flat], dep.new_zeros(()))
-            weight = torch.where(inside, wu * wv, wu.new_zeros(())) * dep
-            out = out + weight[:, None] * ctx_flat[view_index * (h * w) + pixel]
+    """``sample_lifted_frustum`` before ``embedding_bag``: the same corners and weights
+    (:func:`frustum_corners`), but each of the four context rows gathered and weighted on its own,
+    an (M, C) intermediate each."""
+    rows, weight = frustum_corners(depth, view_index, coords)
+    table = context.permute(0, 2, 3, 1).reshape(-1, context.shape[1])
+    out = 0.0
+    for k in range(4):
+        out = out + weight[:, k, None] * table[rows[:, k]]
     return out
 
 
