@@ -32,7 +32,8 @@ Writes ``<out>/paper_tables.json`` and ``<out>/paper_tables.md`` (the section do
 includes)::
 
     python benchmarks/paper_tables.py --out docs/results [--seeds 0 1 2] \\
-        [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables]
+        [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables] \\
+        [--tables table5 table4 fig5 test_time]
 
 ``--smoke`` runs every stage for 2 iterations, 1 seed, on a tiny generated dataset in a temporary
 directory (its numbers mean nothing; it keeps the script running).
@@ -98,6 +99,8 @@ TEST_TIME = {"static": {"model.roi_extractor.motion": "static"},
 TEST_TIME_PAIRS = (("pred", "static"), ("pred", "gt"), ("pred", "current_only"),
                    ("gt", "pred"), ("gt", "current_only"))
 FIG5_VARIANTS = ("pred", "static")
+# What ``--tables`` can pick; Table 5 is always measured (Table 4's BEVDepth row and the probes use it).
+TABLES = ("table5", "table4", "fig5", "test_time")
 FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
 COMPARISONS = [
@@ -291,8 +294,11 @@ def lookup(tables: dict, table: str, variant: str) -> dict:
 
 
 def comparisons(tables: dict) -> list:
+    """The paired comparisons of ``COMPARISONS`` whose table was measured."""
     out = []
     for table, a, b, metric, sign in COMPARISONS:
+        if table.split(".")[0] not in tables:
+            continue
         d = paired_difference(lookup(tables, table, a)[metric], lookup(tables, table, b)[metric])
         out.append(dict(table=table, a=a, b=b, metric=metric, better="lower" if sign < 0 else "higher",
                         mean=d["mean"], se=d["se"], n=d["n"], holds_2se=holds(d, sign)))
@@ -322,13 +328,15 @@ def markdown(result: dict) -> str:
     lines += ["**Table 5 analog (object motion, BEVDepth-style proposals)**", "", head, sep]
     for v, r in result["table5"].items():
         lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
-    lines += ["", "**Table 4 analog (local volume)**", "", head, sep]
-    for det, rows in result["table4"].items():
-        for v, r in rows.items():
-            lines.append(f"| {det} {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
-    lines += ["", "**Fig. 5 analog (after each refinement iteration; 0 = the proposals)**", "",
-              "| motion | iteration | mATE | mATE_moving | mAVE | NDS |", "| --- | --- | --- | --- | --- | --- |"]
-    for motion, per_iter in result["fig5"].items():
+    if "table4" in result:
+        lines += ["", "**Table 4 analog (local volume)**", "", head, sep]
+        for det, rows in result["table4"].items():
+            for v, r in rows.items():
+                lines.append(f"| {det} {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    if "fig5" in result:
+        lines += ["", "**Fig. 5 analog (after each refinement iteration; 0 = the proposals)**", "",
+                  "| motion | iteration | mATE | mATE_moving | mAVE | NDS |", "| --- | --- | --- | --- | --- | --- |"]
+    for motion, per_iter in result.get("fig5", {}).items():
         for k, r in per_iter.items():
             lines.append(f"| {motion} | {k} | " + " | ".join(fmt(r[c]) for c in ("mATE", "mATE_moving", "mAVE", "NDS"))
                          + " |")
@@ -372,10 +380,12 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     start = time.time()
     root = demo.ensure_dataset(root, **dataset_size)
     stages = Stages(work)
-    detectors = {name: train_detector(stages, name, root, work, args.detector_iters) for name in DETECTORS}
+    # Without Table 4 only the BEVDepth detector and its Table 5 variants are trained.
+    needed = DETECTORS if "table4" in args.tables else ("bevdepth",)
+    detectors = {name: train_detector(stages, name, root, work, args.detector_iters) for name in needed}
     rows, checkpoints = {}, {}
     for seed in args.seeds:
-        for (det, variant) in VARIANTS:
+        for (det, variant) in (v for v in VARIANTS if v[0] in needed):
             det_cfg, det_ckpt, _ = detectors[det]
             cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters)
             print(f"[paper_tables] {det} {variant} seed {seed}", flush=True)
@@ -383,13 +393,15 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             rows.setdefault((det, variant), []).append(row)
             checkpoints[(det, variant, seed)] = (cfg, ckpt)
     table5 = {v: per_seed(rows[("bevdepth", v)]) for v in ("static", "pred", "gt", "single_frame")}
-    table4 = {
-        "pgd": {"proposal": per_seed([detectors["pgd"][2]]), "local_volume": per_seed(rows[("pgd", "local_volume")]),
-                "dort": per_seed(rows[("pgd", "dort")])},
-        "bevdepth": {"proposal": per_seed([detectors["bevdepth"][2]]), "dort": table5["pred"]},
-    }
+    tables = dict(table5=table5)
+    if "table4" in args.tables:
+        tables["table4"] = {
+            "pgd": {"proposal": per_seed([detectors["pgd"][2]]),
+                    "local_volume": per_seed(rows[("pgd", "local_volume")]), "dort": per_seed(rows[("pgd", "dort")])},
+            "bevdepth": {"proposal": per_seed([detectors["bevdepth"][2]]), "dort": table5["pred"]},
+        }
     fig5 = {}
-    for variant in FIG5_VARIANTS:
+    for variant in FIG5_VARIANTS if "fig5" in args.tables else ():
         per_iter = {}
         for k in args.fig5_iters:
             seeds_rows = []
@@ -399,12 +411,13 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             per_iter[str(k)] = per_seed(seeds_rows)
         fig5[variant] = per_iter
     test_time = {}
-    for trained, test in TEST_TIME_PAIRS:
+    for trained, test in TEST_TIME_PAIRS if "test_time" in args.tables else ():
         runs = [evaluate_test_time(stages, *checkpoints[("bevdepth", trained, seed)],
                                    f"bevdepth_{trained}_seed{seed}", test) for seed in args.seeds]
         test_time.setdefault(trained, {trained: table5[trained]})[test] = per_seed(runs)
-    tables = dict(table5=table5, table4=table4, test_time=test_time)
-    result = dict(table5=table5, table4=table4, fig5=fig5, test_time=test_time, comparisons=comparisons(tables),
+    if test_time:
+        tables["test_time"] = test_time
+    result = dict(tables, **(dict(fig5=fig5) if fig5 else {}), comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
@@ -465,6 +478,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--detector-iters", type=int, default=2 * demo.DETECTOR_ITERS)
     parser.add_argument("--dort-iters", type=int, default=demo.DORT_ITERS)
+    parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=TABLES,
+                        help="what to measure (Table 5 always; without table4 the PGD detector is not trained)")
     parser.add_argument("--fig5-iters", type=int, nargs="+", default=list(FIG5_ITERS))
     parser.add_argument("--ablations", nargs="*", default=list(ABLATIONS), choices=list(ABLATIONS),
                         help="the options of docs/paper_vs_ours.md measured against `pred` (none: skip)")
