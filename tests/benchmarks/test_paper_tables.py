@@ -1,0 +1,90 @@
+"""``benchmarks/paper_tables.py``'s bookkeeping, with its training stages replaced by fakes.
+
+The fakes return a row whose metrics depend on the variant and the seed, so the tables, the
+paired comparisons and the choice of what ``--tables`` trains are checked with real numbers in
+well under a second (the smoke test in test_benchmark_smoke.py runs the real stages).
+"""
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def pt():
+    spec = importlib.util.spec_from_file_location("paper_tables", ROOT / "benchmarks" / "paper_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# moving-object mATE by variant; `gt` gains 0.01 per seed, so its paired differences vary by seed.
+MOVING = {"static": 0.80, "pred": 0.75, "gt": 0.70, "single_frame": 0.78, "local_volume": 0.9, "dort": 0.85}
+
+
+def _row(moving: float) -> dict:
+    return dict(mAP=0.3, mATE=0.5, mAVE=1.0, NDS=0.3, AMOTA=0.1, AMOTP=1.5, recall=0.4, mATE_moving=moving)
+
+
+@pytest.fixture
+def fake_stages(pt, monkeypatch, tmp_path):
+    trained = {"detectors": [], "variants": []}
+
+    def train_detector(stages, name, root, work, iters):
+        trained["detectors"].append(name)
+        return f"{name}_cfg", f"{name}.pth", dict(_row(1.0), usable=True)
+
+    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters):
+        return (detector, variant, seed)
+
+    def train_and_evaluate(stages, cfg, detector, variant, seed, iters):
+        trained["variants"].append((detector, variant, seed))
+        moving = MOVING[variant] + (0.01 * seed if variant == "gt" else 0.0)
+        return _row(moving), f"{detector}_{variant}_{seed}.pth"
+
+    def evaluate_with(stages, cfg, ckpt, stage, out_name, overrides, spec):
+        return _row(0.6)
+
+    for name, fn in dict(train_detector=train_detector, dort_variant_config=dort_variant_config,
+                         train_and_evaluate=train_and_evaluate, evaluate_with=evaluate_with).items():
+        monkeypatch.setattr(pt, name, fn)
+    monkeypatch.setattr(pt.demo, "ensure_dataset", lambda root, **kw: root)
+    monkeypatch.setattr(pt, "write", lambda result, out, start: None)
+    return trained
+
+
+def _run(pt, tmp_path, *options):
+    args = pt.argparse.Namespace(seeds=[0, 1, 2], detector_iters=10, dort_iters=5, fig5_iters=[0, 1],
+                                 ablations=[], machine="test", tables=list(options) or list(pt.TABLES))
+    return pt.run(args, tmp_path / "data", tmp_path / "work", tmp_path / "out", {})
+
+
+def test_table5_alone_trains_only_the_bevdepth_detector_and_its_motion_variants(pt, fake_stages, tmp_path):
+    result = _run(pt, tmp_path, "table5")
+    assert fake_stages["detectors"] == ["bevdepth"]
+    assert {v for _, v, _ in fake_stages["variants"]} == {"static", "pred", "gt", "single_frame"}
+    assert len(fake_stages["variants"]) == 12                       # 4 variants x 3 seeds
+    assert set(result) == {"table5", "comparisons", "meta"}
+    assert result["table5"]["gt"]["mATE_moving"] == pytest.approx([0.70, 0.71, 0.72])
+    assert {c["table"] for c in result["comparisons"]} == {"table5"}
+    gt_vs_pred = next(c for c in result["comparisons"]
+                      if (c["a"], c["b"], c["metric"]) == ("gt", "pred", "mATE_moving"))
+    # differences -0.05, -0.04, -0.03: mean -0.04, SE 0.01 / sqrt(3)
+    assert gt_vs_pred["mean"] == pytest.approx(-0.04) and gt_vs_pred["se"] == pytest.approx(0.01 / 3 ** 0.5)
+    text = pt.markdown(result)
+    assert "Table 5 analog" in text and "Table 4 analog" not in text and "Fig. 5 analog" not in text
+    assert "| table5: gt vs pred (lower is better) | mATE_moving | -0.0400 ± 0.0058 | yes |" in text
+
+
+def test_every_table_by_default(pt, fake_stages, tmp_path):
+    result = _run(pt, tmp_path)
+    assert fake_stages["detectors"] == ["bevdepth", "pgd"]
+    assert len(fake_stages["variants"]) == 18                       # 6 variants x 3 seeds
+    assert {"table5", "table4", "fig5", "test_time"} <= set(result)
+    assert result["table4"]["pgd"]["dort"]["mATE_moving"] == pytest.approx([0.85, 0.85, 0.85])
+    assert result["table4"]["bevdepth"]["proposal"]["mATE_moving"] == [1.0]
+    assert {c["table"].split(".")[0] for c in result["comparisons"]} == {"table5", "table4", "test_time"}
+    text = pt.markdown(result)
+    assert all(s in text for s in ("Table 4 analog", "Fig. 5 analog", "Motion at test time"))
