@@ -99,9 +99,9 @@ TEST_TIME = {"static": {"model.roi_extractor.motion": "static"},
 TEST_TIME_PAIRS = (("pred", "static"), ("pred", "gt"), ("pred", "current_only"),
                    ("gt", "pred"), ("gt", "current_only"))
 FIG5_VARIANTS = ("pred", "static")
+FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # What ``--tables`` can pick; Table 5 is always measured (Table 4's BEVDepth row and the probes use it).
 TABLES = ("table5", "table4", "fig5", "test_time")
-FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
 COMPARISONS = [
     ("table5", "gt", "pred", "mATE_moving", -1),
@@ -336,10 +336,10 @@ def markdown(result: dict) -> str:
     if "fig5" in result:
         lines += ["", "**Fig. 5 analog (after each refinement iteration; 0 = the proposals)**", "",
                   "| motion | iteration | mATE | mATE_moving | mAVE | NDS |", "| --- | --- | --- | --- | --- | --- |"]
-    for motion, per_iter in result.get("fig5", {}).items():
-        for k, r in per_iter.items():
-            lines.append(f"| {motion} | {k} | " + " | ".join(fmt(r[c]) for c in ("mATE", "mATE_moving", "mAVE", "NDS"))
-                         + " |")
+        for motion, per_iter in result["fig5"].items():
+            for k, r in per_iter.items():
+                lines.append(f"| {motion} | {k} | "
+                             + " | ".join(fmt(r[c]) for c in ("mATE", "mATE_moving", "mAVE", "NDS")) + " |")
     if "test_time" in result:
         lines += ["", "**Motion at test time (each trained variant evaluated with another motion, or with "
                   "its current frame only)**", "", "| trained | test | " + " | ".join(cols) + " |",
