@@ -102,6 +102,8 @@ FIG5_VARIANTS = ("pred", "static")
 FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # What ``--tables`` can pick; Table 5 is always measured (Table 4's BEVDepth row and the probes use it).
 TABLES = ("table5", "table4", "fig5", "test_time")
+# ``--dort-extra-scenes`` are generated with this seed (the main set has seed 0): new scenes, new tokens.
+EXTRA_SCENES_SEED = 1
 # The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
 COMPARISONS = [
     ("table5", "gt", "pred", "mATE_moving", -1),
@@ -207,24 +209,26 @@ def continued_detector(stages: Stages, det_cfg, det_ckpt, work: Path, iters: int
     return cfg, ckpt, stages.run("bevdepth_detector_continued", spec, train)
 
 
-def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: int, work: Path, iters: int):
+def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: int, work: Path, iters: int,
+                        extra_roots=()):
     motion, overrides = VARIANTS[(detector, variant)]
     cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / detector / f"{variant}_seed{seed}", iters,
-                           config=DETECTORS[detector]["dort"])
+                           config=DETECTORS[detector]["dort"], extra_train_roots=extra_roots)
     cfg.merge_from_dict(overrides)
     if motion == "gt":
         with_gt_annotations(cfg)
     return cfg
 
 
-def ablation_config(det_cfg, det_ckpt, name: str, seed: int, work: Path, iters: int):
+def ablation_config(det_cfg, det_ckpt, name: str, seed: int, work: Path, iters: int, extra_roots=()):
     """The BEVDepth `pred` variant with one option of ``ABLATIONS`` changed."""
     cfg = demo.dort_config(det_cfg, det_ckpt, "pred", work / "bevdepth" / f"ablation_{name}_seed{seed}", iters,
-                           config=DETECTORS["bevdepth"]["dort"])
+                           config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra_roots)
     cfg.merge_from_dict(ABLATIONS[name])
     if not cfg.model.get("cache_detector_outputs", True):
         # Joint training: the detector learns again, from its own (augmented) pipeline and losses.
-        cfg.train_dataloader.dataset.pipeline = copy.deepcopy(det_cfg.train_dataloader.dataset.pipeline)
+        for part in demo.dataset_parts(cfg.train_dataloader.dataset):
+            part["pipeline"] = copy.deepcopy(det_cfg.train_dataloader.dataset.pipeline)
         cfg.model.pop("cache_dir", None)
     return cfg
 
@@ -268,10 +272,15 @@ def evaluate_test_time(stages: Stages, cfg, ckpt, name: str, test: str) -> dict:
 
 
 def digest(cfg) -> str:
-    """A short hash of what a stage trains (model, schedule, optimiser, hooks): a stage trained under
-    another config is stale. The pipeline is left out: it drops the images once the cache is full."""
+    """A short hash of what a stage trains (model, schedule, optimiser, hooks, and the training
+    scenes when DORT has more than the detector's): a stage trained under another config is stale.
+    The pipeline is left out: it drops the images once the cache is full."""
     keys = ("model", "train_cfg", "optim_wrapper", "param_scheduler", "custom_hooks")
-    text = json.dumps({k: cfg.to_dict().get(k) for k in keys}, sort_keys=True, default=str)
+    what = {k: cfg.to_dict().get(k) for k in keys}
+    parts = demo.dataset_parts(cfg.train_dataloader.dataset) if "train_dataloader" in cfg else []
+    if len(parts) > 1:
+        what["train_data"] = [(str(p["root"]), p["split"]) for p in parts]
+    text = json.dumps(what, sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
@@ -317,7 +326,10 @@ def markdown(result: dict) -> str:
     lines = ([f"**NOT A RESULT: the {', '.join(unusable)} detector(s) found nothing; the rows built on them "
               "are noise.**", ""] if unusable else [])
     lines += [f"Seeds {meta['seeds']}; detectors trained once for {meta['detector_iters']} iterations "
-             f"(seed 0) and frozen; each DORT variant {meta['dort_iters']} iterations per seed; "
+             f"(seed 0) and frozen; each DORT variant {meta['dort_iters']} iterations per seed"
+             + (f", on the detectors' training scenes plus the training split of a "
+                f"{meta['dort_extra_scenes']}-scene set they never saw" if meta.get("dort_extra_scenes") else "")
+             + "; "
              f"{meta['stage_minutes']:.0f} min of stages"
              + (f" (and {meta['untimed_stages']} stages saved without their time)" if meta["untimed_stages"] else "")
              + f", this run {meta['wall_minutes']:.0f} min, on {meta['machine']}; commit {meta['commit']}. "
@@ -383,11 +395,14 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     # Without Table 4 only the BEVDepth detector and its Table 5 variants are trained.
     needed = DETECTORS if "table4" in args.tables else ("bevdepth",)
     detectors = {name: train_detector(stages, name, root, work, args.detector_iters) for name in needed}
+    # DORT's own extra training scenes, which the detectors never see (another seed of the generator).
+    extra = [demo.ensure_dataset(work / f"extra_scenes_{args.dort_extra_scenes}", **dict(
+        dataset_size, scenes=args.dort_extra_scenes, seed=EXTRA_SCENES_SEED))] if args.dort_extra_scenes else []
     rows, checkpoints = {}, {}
     for seed in args.seeds:
         for (det, variant) in (v for v in VARIANTS if v[0] in needed):
             det_cfg, det_ckpt, _ = detectors[det]
-            cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters)
+            cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters, extra)
             print(f"[paper_tables] {det} {variant} seed {seed}", flush=True)
             row, ckpt = train_and_evaluate(stages, cfg, det, variant, seed, args.dort_iters)
             rows.setdefault((det, variant), []).append(row)
@@ -419,6 +434,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
         tables["test_time"] = test_time
     result = dict(tables, **(dict(fig5=fig5) if fig5 else {}), comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
+                            dort_extra_scenes=args.dort_extra_scenes,
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
@@ -431,7 +447,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             runs = []
             for seed in args.seeds[:ABLATION_SEEDS.get(name)]:
                 print(f"[paper_tables] ablation {name} seed {seed}", flush=True)
-                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters)
+                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters, extra)
                 runs.append(train_and_evaluate(stages, cfg, "bevdepth", f"ablation_{name}", seed, args.dort_iters)[0])
             ablations[name] = per_seed(runs)
         if "joint" in args.ablations:
@@ -440,7 +456,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             seed = args.seeds[0]
             print(f"[paper_tables] ablation joint_control seed {seed}", flush=True)
             cfg = demo.dort_config(cont_cfg, cont_ckpt, "pred", work / "bevdepth" / f"joint_control_seed{seed}",
-                                   args.dort_iters, config=DETECTORS["bevdepth"]["dort"])
+                                   args.dort_iters, config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra)
             ablations["detector_continued"] = per_seed([cont_row])
             ablations["joint_control"] = per_seed(
                 [train_and_evaluate(stages, cfg, "bevdepth", "joint_control", seed, args.dort_iters)[0]])
@@ -478,6 +494,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--detector-iters", type=int, default=2 * demo.DETECTOR_ITERS)
     parser.add_argument("--dort-iters", type=int, default=demo.DORT_ITERS)
+    parser.add_argument("--dort-extra-scenes", type=int, default=0,
+                        help="DORT also trains on the training split (0.8 N scenes) of an N-scene synthetic set "
+                             "the detectors never saw (0: on their training scenes only)")
     parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=TABLES,
                         help="what to measure (Table 5 always; without table4 the PGD detector is not trained)")
     parser.add_argument("--fig5-iters", type=int, nargs="+", default=list(FIG5_ITERS))
@@ -491,6 +510,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
     if args.smoke:
         args.seeds, args.detector_iters, args.dort_iters, args.fig5_iters = [0], 2, 2, [0, 1]
+        args.dort_extra_scenes = min(args.dort_extra_scenes, 2)
         with tempfile.TemporaryDirectory() as tmp:
             run(args, Path(tmp) / "data", Path(tmp) / "work", Path(tmp) / "out",
                 dict(scenes=2, samples_per_scene=3))

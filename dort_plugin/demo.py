@@ -107,7 +107,7 @@ DORT_PARAM_SCHEDULER = [dict(type="LinearLR", start_factor=0.1, by_epoch=False, 
 
 
 def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: int | None = DORT_ITERS,
-                minutes: float | None = None, config=DORT_CONFIG) -> Config:
+                minutes: float | None = None, config=DORT_CONFIG, extra_train_roots=()) -> Config:
     """A DORT config (default ``configs/dort/dort_bevdepth_r18_synthetic.py``) around the trained,
     frozen detector of ``det_cfg`` / ``det_checkpoint``.
 
@@ -119,6 +119,11 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
     loads no images (the geometry alone). A detector without a frustum (PGD-style) gets DORT's own
     view transformer, trained here with its depth loss: its config's own (augmented) training
     pipeline is kept.
+
+    ``extra_train_roots``: more datasets (roots in the same layout, e.g. synthetic sets made with
+    other seeds) whose training splits DORT trains on too, after the detector's own
+    (a ``ConcatDataset``). The detector never saw them, so their proposals carry the errors it
+    makes on new scenes, and the refinement has more than the detector's few scenes to learn from.
     """
     cfg = Config.fromfile(str(config))
     _set_root(cfg, det_cfg.train_dataloader.dataset.root)
@@ -129,11 +134,16 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
         train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
         train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
         train_pipeline.append(dict(type="PackDetInputs"))
-        if _cache_is_complete(cfg, det_checkpoint):
-            train_pipeline = [dict(p, with_images=False) if p["type"] == "LoadMultiViewImages" else p
-                              for p in train_pipeline]
         cfg.train_dataloader.dataset.pipeline = train_pipeline
         cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
+    if extra_train_roots:
+        own = cfg.train_dataloader.dataset.to_dict()
+        cfg.train_dataloader.dataset = dict(type="ConcatDataset", datasets=[own] + [
+            dict(copy.deepcopy(own), root=str(root)) for root in extra_train_roots])
+    if cfg.model.get("cache_detector_outputs") and _cache_is_complete(cfg, det_checkpoint):
+        for part in dataset_parts(cfg.train_dataloader.dataset):
+            part["pipeline"] = [dict(p, with_images=False) if p["type"] == "LoadMultiViewImages" else p
+                                for p in part["pipeline"]]
     cfg.optim_wrapper, cfg.param_scheduler = copy.deepcopy(DORT_OPTIM_WRAPPER), copy.deepcopy(DORT_PARAM_SCHEDULER)
     cfg.work_dir = str(work_dir)
     cfg.merge_from_dict(schedule_options(iters, minutes))
@@ -149,8 +159,16 @@ def _cache_is_complete(cfg: Config, det_checkpoint) -> bool:
 
     if not Path(cfg.model.cache_dir).is_dir():
         return False
-    dataset = DATASETS.build(dict(cfg.train_dataloader.dataset.to_dict(), pipeline=[]))
-    return cache_covers(cfg.model.cache_dir, det_checkpoint, [info["token"] for info in dataset.infos])
+    tokens = [info["token"] for part in dataset_parts(cfg.train_dataloader.dataset)
+              for info in DATASETS.build(dict(part, pipeline=[])).infos]
+    return cache_covers(cfg.model.cache_dir, det_checkpoint, tokens)
+
+
+def dataset_parts(dataset_cfg) -> list:
+    """The dataset configs a training set reads: its parts for a ``ConcatDataset``, else itself."""
+    if dataset_cfg.get("type") == "ConcatDataset":
+        return list(dataset_cfg["datasets"])
+    return [dataset_cfg]
 
 
 def fill_detector_cache(cfg: Config, progress: bool = True) -> float:

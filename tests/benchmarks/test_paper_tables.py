@@ -30,13 +30,14 @@ def _row(moving: float) -> dict:
 
 @pytest.fixture
 def fake_stages(pt, monkeypatch, tmp_path):
-    trained = {"detectors": [], "variants": []}
+    trained = {"detectors": [], "variants": [], "extra_roots": set(), "datasets": []}
 
     def train_detector(stages, name, root, work, iters):
         trained["detectors"].append(name)
         return f"{name}_cfg", f"{name}.pth", dict(_row(1.0), usable=True)
 
-    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters):
+    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters, extra_roots=()):
+        trained["extra_roots"].add(tuple(extra_roots))
         return (detector, variant, seed)
 
     def train_and_evaluate(stages, cfg, detector, variant, seed, iters):
@@ -50,14 +51,15 @@ def fake_stages(pt, monkeypatch, tmp_path):
     for name, fn in dict(train_detector=train_detector, dort_variant_config=dort_variant_config,
                          train_and_evaluate=train_and_evaluate, evaluate_with=evaluate_with).items():
         monkeypatch.setattr(pt, name, fn)
-    monkeypatch.setattr(pt.demo, "ensure_dataset", lambda root, **kw: root)
+    monkeypatch.setattr(pt.demo, "ensure_dataset", lambda root, **kw: trained["datasets"].append((root, kw)) or root)
     monkeypatch.setattr(pt, "write", lambda result, out, start: None)
     return trained
 
 
-def _run(pt, tmp_path, *options):
+def _run(pt, tmp_path, *options, extra_scenes=0):
     args = pt.argparse.Namespace(seeds=[0, 1, 2], detector_iters=10, dort_iters=5, fig5_iters=[0, 1],
-                                 ablations=[], machine="test", tables=list(options) or list(pt.TABLES))
+                                 ablations=[], machine="test", tables=list(options) or list(pt.TABLES),
+                                 dort_extra_scenes=extra_scenes)
     return pt.run(args, tmp_path / "data", tmp_path / "work", tmp_path / "out", {})
 
 
@@ -88,3 +90,34 @@ def test_every_table_by_default(pt, fake_stages, tmp_path):
     assert {c["table"].split(".")[0] for c in result["comparisons"]} == {"table5", "table4", "test_time"}
     text = pt.markdown(result)
     assert all(s in text for s in ("Table 4 analog", "Fig. 5 analog", "Motion at test time"))
+
+
+def test_extra_scenes_are_generated_with_another_seed_and_given_to_every_dort_variant(pt, fake_stages, tmp_path):
+    result = _run(pt, tmp_path, "table5", extra_scenes=5)
+    extra = tmp_path / "work" / "extra_scenes_5"
+    assert fake_stages["datasets"] == [(tmp_path / "data", {}), (extra, dict(scenes=5, seed=pt.EXTRA_SCENES_SEED))]
+    assert pt.EXTRA_SCENES_SEED != 0  # the main set's seed: the same scenes again
+    assert fake_stages["extra_roots"] == {(extra,)}
+    assert result["meta"]["dort_extra_scenes"] == 5
+    assert "plus the training split of a 5-scene set they never saw" in pt.markdown(result)
+
+
+def test_no_extra_scenes_by_request(pt, fake_stages, tmp_path):
+    result = _run(pt, tmp_path, "table5", extra_scenes=0)
+    assert fake_stages["extra_roots"] == {()} and len(fake_stages["datasets"]) == 1
+    assert "never saw" not in pt.markdown(result)
+
+
+def test_a_stage_trained_on_other_scenes_is_stale(pt):
+    from registry import Config
+
+    part = dict(type="NuScenesDataset", root="data/synthetic", split="train", pipeline=[])
+    base = dict(model=dict(type="DORT"), train_cfg=dict(max_iters=5))
+    own = Config(dict(base, train_dataloader=dict(dataset=part)))
+    images_dropped = Config(dict(base, train_dataloader=dict(dataset=dict(part, pipeline=[dict(type="X")]))))
+    more = Config(dict(base, train_dataloader=dict(dataset=dict(type="ConcatDataset", datasets=[
+        part, dict(part, root="work/extra_scenes_30")]))))
+    other = Config(dict(base, train_dataloader=dict(dataset=dict(type="ConcatDataset", datasets=[
+        part, dict(part, root="work/extra_scenes_10")]))))
+    assert pt.digest(own) == pt.digest(images_dropped)  # the pipeline is left out
+    assert len({pt.digest(own), pt.digest(more), pt.digest(other)}) == 3

@@ -101,3 +101,44 @@ def test_demo_dort_config_drops_the_images_once_the_cache_covers_the_training_se
     assert not loads_images()
     (cache / "meta.json").write_text(json.dumps(dict(checkpoint_fingerprint(checkpoint), size=0)))
     assert loads_images()  # filled by another detector: DORT will refuse it, so load the images
+
+
+def test_demo_dort_config_trains_on_extra_scenes_and_drops_the_images_once_both_are_cached(synthetic_root, tmp_path):
+    import json
+
+    from dort_plugin import demo
+    from dort_plugin.datasets.synthetic import generate_synthetic_dataset
+    from dort_plugin.models.detectors.detector_cache import checkpoint_fingerprint
+    from dort_plugin.registry import DATASETS
+
+    extra = generate_synthetic_dataset(tmp_path / "extra", num_scenes=2, samples_per_scene=3, seed=1,
+                                       image_size=(192, 112), progress=False)
+    checkpoint = tmp_path / "detector" / "latest.pth"
+    checkpoint.parent.mkdir()
+    checkpoint.write_bytes(b"weights")
+    det_cfg = demo.detector_config(synthetic_root, tmp_path / "detector", iters=1)
+
+    def config():
+        return demo.dort_config(det_cfg, checkpoint, "pred", tmp_path / "dort", iters=1, extra_train_roots=[extra])
+
+    def loads_images(cfg) -> list:
+        return [[t.get("with_images", True) for t in part["pipeline"] if t["type"] == "LoadMultiViewImages"][0]
+                for part in cfg.train_dataloader.dataset.datasets]
+
+    cfg = config()
+    assert cfg.train_dataloader.dataset.type == "ConcatDataset"
+    assert [p["root"] for p in cfg.train_dataloader.dataset.datasets] == [str(synthetic_root), str(extra)]
+    assert all(p["split"] == "train" for p in cfg.train_dataloader.dataset.datasets)
+    both = DATASETS.build(cfg.train_dataloader.dataset)
+    own, more = (DATASETS.build(dict(p, pipeline=[])) for p in cfg.train_dataloader.dataset.datasets)
+    assert len(both) == len(own) + len(more) == 18 + 3  # 3 + 1 train scenes of 6 and 3 keyframes
+    assert loads_images(cfg) == [True, True]
+    cache = demo.detector_cache_dir(checkpoint)
+    cache.mkdir()
+    (cache / "meta.json").write_text(json.dumps(checkpoint_fingerprint(checkpoint)))
+    for info in own.infos:
+        (cache / f"{info['token']}.pt").write_bytes(b"")
+    assert loads_images(config()) == [True, True]  # the extra scenes are not cached yet
+    for info in more.infos:
+        (cache / f"{info['token']}.pt").write_bytes(b"")
+    assert loads_images(config()) == [False, False]

@@ -12,7 +12,9 @@ Pipeline per batch:
    ``NoisyGTProposals`` config, as augmentation), or both; the ``assigner`` (``TASK_UTILS``,
    default ``NearestCenterAssigner``: the nearest ground truth of the proposal's class within 2 m in
    BEV) gives each proposal its target; the matched ones are refined and the head's
-   ``loss_refine`` (the Laplacian loss, summed over iterations) trains it. With
+   ``loss_refine`` (the Laplacian loss, summed over iterations) trains it; an optional
+   ``proposal_jitter`` (``ProposalJitter``) moves the matched proposals by new noise every step,
+   so a long schedule over cached detector outputs does not memorise their residuals. With
    ``freeze_proposal_detector`` (the paper's schedule: detector first) the detector is in eval
    mode without gradients; otherwise its own losses join.
 
@@ -61,6 +63,8 @@ class DORT(BaseDetector):
         assigner: ``TASK_UTILS`` config of the proposal-to-target assignment (an object with
             ``assign(boxes, labels, batch_idx, gt_boxes, gt_labels) -> (targets, matched)``);
             default ``NearestCenterAssigner(max_distance=2.0)``.
+        proposal_jitter: ``TASK_UTILS`` config of a training-time jitter of the matched
+            proposals (``ProposalJitter``), applied after the assignment; None: no jitter.
         depth_loss_weight: weight of DORT's own view transformer's depth loss.
         proposal_checkpoint: checkpoint of a trained proposal detector (its ``state_dict`` keys
             as saved by ``dort train`` of the detector's own config), loaded at construction.
@@ -78,6 +82,7 @@ class DORT(BaseDetector):
                  freeze_proposal_detector: bool = True, proposal_source: str = "detector",
                  noisy_gt: dict | None = None, max_proposals: int = 100,
                  assigner: dict = dict(type="NearestCenterAssigner", max_distance=2.0),
+                 proposal_jitter: dict | None = None,
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
                  cache_detector_outputs: bool = False, cache_dir: str | None = None):
         super().__init__()
@@ -107,6 +112,7 @@ class DORT(BaseDetector):
         self.proposal_source = proposal_source
         self.max_proposals = max_proposals
         self.assigner = TASK_UTILS.build(assigner)
+        self.proposal_jitter = TASK_UTILS.build(proposal_jitter) if proposal_jitter else None
         self.depth_loss_weight = depth_loss_weight
         if proposal_checkpoint:
             state = load_checkpoint(proposal_checkpoint)
@@ -281,6 +287,8 @@ class DORT(BaseDetector):
             # teach nothing (they are about three quarters of the demo detector's top 50).
             boxes, batch_idx, targets = boxes[matched], batch_idx[matched], targets[matched]
             matched = matched[matched]
+            if self.proposal_jitter is not None:
+                boxes = self.proposal_jitter(boxes)
         gt_velocity = targets[:, 7:9] if self.roi_extractor.motion == "gt" else None
         _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
         losses = self.refine_head.loss(iterations, targets, matched)
