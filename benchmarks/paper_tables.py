@@ -25,7 +25,12 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
    exactly 0.8 m, a 3D RefineNet block, a larger class-aware assignment radius, and joint
    fine-tuning of the detector with DORT (``--ablations`` picks them; the paper's tables are written
    first).
-4. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
+4. ``--dort-extra-scenes N`` (default 0, the paper's protocol: DORT trains on the detector's
+   training scenes): every DORT run also trains on the training split of an N-scene synthetic set
+   made with another seed, which the detectors never see. On 8 training scenes the refinement
+   memorises them after about 300 iterations; with 24 more it keeps improving up to 1000
+   (docs/results.md, "More training scenes for DORT").
+5. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
    difference over seeds with its standard error (``dort_plugin.analysis.statistics``).
 
 Writes ``<out>/paper_tables.json`` and ``<out>/paper_tables.md`` (the section docs/results.md
@@ -33,10 +38,10 @@ includes)::
 
     python benchmarks/paper_tables.py --out docs/results [--seeds 0 1 2] \\
         [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables] \\
-        [--tables table5 table4 fig5 test_time]
+        [--tables table5 table4 fig5 test_time] [--dort-extra-scenes 0]
 
-``--smoke`` runs every stage for 2 iterations, 1 seed, on a tiny generated dataset in a temporary
-directory (its numbers mean nothing; it keeps the script running).
+``--smoke`` runs every stage for 2 iterations, 1 seed, on a tiny generated dataset (and 2 extra
+scenes) in a temporary directory (its numbers mean nothing; it keeps the script running).
 """
 from __future__ import annotations
 
@@ -510,7 +515,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
     if args.smoke:
         args.seeds, args.detector_iters, args.dort_iters, args.fig5_iters = [0], 2, 2, [0, 1]
-        args.dort_extra_scenes = min(args.dort_extra_scenes, 2)
+        args.dort_extra_scenes = 2  # the extra-scenes path runs too
         with tempfile.TemporaryDirectory() as tmp:
             run(args, Path(tmp) / "data", Path(tmp) / "work", Path(tmp) / "out",
                 dict(scenes=2, samples_per_scene=3))

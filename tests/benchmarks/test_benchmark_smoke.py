@@ -24,7 +24,7 @@ PRINTS = {
     "bench_dort_motion.py": ["DORT (gt motion)", "schedules: detector 2 iterations"],
     "bench_eval.py": ["detection: devkit", "tracking: devkit", "max |diff|"],
     "paper_tables.py": ["Table 5 analog", "Fig. 5 analog", "Motion at test time", "holds at 2 SE",
-                        "[paper_tables] wrote"],
+                        "plus the training split of a 2-scene set they never saw", "[paper_tables] wrote"],
     "bench_synth.py": ["samples/s of CPU time", "static-assumption triangulation depth error, moving objects: median",
                        "saved "],
     "probe_frustum_signal.py": ["depth at ", "ridge read-out of the BEV centre error", "Laplacian beta=1",
