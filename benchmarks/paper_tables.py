@@ -29,7 +29,7 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
    training scenes): every DORT run also trains on the training split of an N-scene synthetic set
    made with another seed, which the detectors never see. On 8 training scenes the refinement
    memorises them after about 300 iterations; with 24 more it keeps improving up to 1000
-   (docs/results.md, "More training scenes for DORT").
+   (docs/results.md, "Lever 2: more training scenes for DORT").
 5. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
    difference over seeds with its standard error (``dort_plugin.analysis.statistics``).
 
