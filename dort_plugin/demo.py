@@ -94,10 +94,12 @@ def detector_config(root, work_dir, iters: int | None = DETECTOR_ITERS, minutes:
     return cfg
 
 
-def detector_cache_dir(det_checkpoint) -> Path:
+def detector_cache_dir(det_checkpoint, frames: int | None = None) -> Path:
     """Where DORT keeps the detector's outputs: beside its checkpoint. It belongs to those weights
-    (DORT refuses it for others), so whoever retrains the detector there clears it first."""
-    return Path(det_checkpoint).parent / "dort_cache"
+    (DORT refuses it for others), so whoever retrains the detector there clears it first. A DORT
+    with more ``frames`` than the detector's own keeps its longer frusta in a folder inside."""
+    cache = Path(det_checkpoint).parent / "dort_cache"
+    return cache if frames is None else cache / f"frames_{int(frames)}"
 
 
 # DORT's optimiser and schedule in the demo (AdamW, a 50-iteration warm-up, then constant).
@@ -107,7 +109,8 @@ DORT_PARAM_SCHEDULER = [dict(type="LinearLR", start_factor=0.1, by_epoch=False, 
 
 
 def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: int | None = DORT_ITERS,
-                minutes: float | None = None, config=DORT_CONFIG, extra_train_roots=()) -> Config:
+                minutes: float | None = None, config=DORT_CONFIG, extra_train_roots=(),
+                num_frames: int | None = None) -> Config:
     """A DORT config (default ``configs/dort/dort_bevdepth_r18_synthetic.py``) around the trained,
     frozen detector of ``det_cfg`` / ``det_checkpoint``.
 
@@ -124,13 +127,22 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
     other seeds) whose training splits DORT trains on too, after the detector's own
     (a ``ConcatDataset``). The detector never saw them, so their proposals carry the errors it
     makes on new scenes, and the refinement has more than the detector's few scenes to learn from.
+
+    ``num_frames``: the frames DORT refines from (None: the config's). More than the detector's
+    own: the datasets load them, the detector lifts the others too, and they are cached apart.
     """
     cfg = Config.fromfile(str(config))
     _set_root(cfg, det_cfg.train_dataloader.dataset.root)
     cfg.merge_from_dict({"model.proposal_checkpoint": str(det_checkpoint), "model.roi_extractor.motion": motion})
+    longer = num_frames is not None and num_frames > det_cfg.model.get("num_frames", 1)
+    if num_frames is not None:
+        cfg.model.num_frames = int(num_frames)
+        for loader in ("train_dataloader", "val_dataloader", "test_dataloader"):
+            dataset = cfg[loader].dataset
+            dataset.num_frames = max(int(num_frames), dataset.get("num_frames", 1))
     if not cfg.model.get("view_transformer"):
-        cfg.merge_from_dict({"model.cache_detector_outputs": True,
-                             "model.cache_dir": str(detector_cache_dir(det_checkpoint))})
+        cfg.merge_from_dict({"model.cache_detector_outputs": True, "model.cache_dir": str(
+            detector_cache_dir(det_checkpoint, num_frames if longer else None))})
         train_pipeline = [p for p in det_cfg.test_dataloader.dataset.pipeline if p["type"] != "PackDetInputs"]
         train_pipeline.insert(1, dict(type="LoadAnnotations3D", classes=det_cfg.get("class_names")))
         train_pipeline.append(dict(type="PackDetInputs"))

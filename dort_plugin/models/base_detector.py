@@ -7,6 +7,8 @@ in ``docs/internals.md`` and offers:
   (``feats['frustum'] = dict(depth=(B, T, N, D, h, w) probabilities, context=(B, T, N, C, h, w))``)
   with the depth bins it used (``feats['depth_bins'] = (dmin, dmax, step)``) and feature stride
   (``feats['stride']``). DORT reuses these instead of recomputing them.
+* optionally ``lift_frames(batch, frames) -> dict(depth, context)``: the frustum of more frames
+  than the detector itself uses (``(B, len(frames), N, ...)``), for a DORT with a longer history.
 * ``loss(batch, feats=None) -> dict[str, Tensor]``: every entry whose key contains ``'loss'`` is
   summed by the trainer; other entries are logged.
 * ``predict_raw(batch, feats=None) -> list[dict]``: one dict per sample with ``boxes (N, 9)`` in

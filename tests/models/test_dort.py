@@ -252,3 +252,40 @@ def test_predictions_carry_the_refined_boxes_fused_sigma():
         rest = torch.ones(len(sig), dtype=torch.bool)
         rest[order] = False
         assert torch.isnan(sig[rest]).all() and (sig[order] > 0).all()
+
+
+def test_more_frames_than_the_detector_lifts_the_others_as_its_own(tmp_path, device, to_device):
+    """DORT with 3 frames around a 2-frame BEVDepth: the detector lifts frame 2 too, exactly as it
+    lifts its current frame from the same inputs, and the head sees all 3 frames."""
+    torch.manual_seed(0)
+    model = MODELS.build(dort_cfg(num_frames=3)).to(device).eval()
+    batch = to_device(tiny_batch(3))
+    with torch.no_grad():
+        frustum = model.extract_feat(batch)["dort_frustum"]["frustum"]
+        # The same detector on a batch whose frame 0 is frame 2: its own lift of that frame.
+        swapped = dict(batch, **{k: batch[k][:, [2, 1, 0]] for k in ("img", "intrinsics", "ida", "cam2ref", "ref2cur")})
+        own = model.proposal_detector.extract_feat(swapped)["frustum"]
+        plain = model.proposal_detector.extract_feat(batch)["frustum"]
+    assert frustum["depth"].shape[1] == 3 and frustum["context"].shape[1] == 3
+    for k in ("depth", "context"):
+        torch.testing.assert_close(frustum[k][:, 2], own[k][:, 0])
+        torch.testing.assert_close(frustum[k][:, 1], own[k][:, 1])
+        torch.testing.assert_close(frustum[k][:, :2], plain[k])  # frames 0, 1: the detector's own
+        assert not torch.allclose(frustum[k][:, 2], frustum[k][:, 1])  # frame 2 is another frame
+    seen = []
+    original = model.refine_head.refine_once
+    model.refine_head.refine_once = lambda b, v, *a: (seen.append(v.shape[1]), original(b, v, *a))[1]
+    losses = model.train().loss(batch)
+    assert seen and set(seen) == {3} and torch.isfinite(losses["loss_refine"])
+    with pytest.raises(ValueError, match="batch has 2 frames"):
+        model.extract_feat(to_device(tiny_batch(2)))
+
+    # A cache filled for 2 frames is refused by name, not read as 3.
+    det = MODELS.build(tiny_cfg(2))
+    torch.save({"state_dict": det.state_dict()}, tmp_path / "det.pth")
+    kw = dict(proposal_checkpoint=str(tmp_path / "det.pth"), cache_detector_outputs=True,
+              cache_dir=str(tmp_path / "cache"))
+    MODELS.build(dort_cfg(**kw)).train().loss(tiny_batch(2))
+    longer = MODELS.build(dort_cfg(num_frames=3, **kw)).train()
+    with pytest.raises(ValueError, match=r"holds 2 frame\(s\) per sample but num_frames=3"):
+        longer.loss(tiny_batch(3))

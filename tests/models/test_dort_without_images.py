@@ -142,3 +142,14 @@ def test_demo_dort_config_trains_on_extra_scenes_and_drops_the_images_once_both_
     for info in more.infos:
         (cache / f"{info['token']}.pt").write_bytes(b"")
     assert loads_images(config()) == [False, False]
+
+    # Three frames around the 2-frame detector: every part loads them, and they are cached apart
+    # (the full 2-frame cache above does not count for them).
+    longer = demo.dort_config(det_cfg, checkpoint, "pred", tmp_path / "dort3", iters=1,
+                              extra_train_roots=[extra], num_frames=3)
+    assert det_cfg.model.num_frames == 2 and longer.model.num_frames == 3
+    assert longer.model.cache_dir == str(cache / "frames_3")
+    assert [DATASETS.build(dict(p, pipeline=[])).num_frames for p in longer.train_dataloader.dataset.datasets] == [3, 3]
+    assert longer.val_dataloader.dataset.num_frames == longer.test_dataloader.dataset.num_frames == 3
+    assert loads_images(longer) == [True, True]
+    assert config().model.get("num_frames") is None and config().model.cache_dir == str(cache)

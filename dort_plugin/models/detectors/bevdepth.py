@@ -78,6 +78,14 @@ class BEVDepth(BaseDetector):
     def _frame(self, batch: dict, images: torch.Tensor, t: int) -> tuple:
         """Image features, frustum and BEV map of frame ``t`` (in the current reference frame) from
         the normalised ``images (B, T, N, 3, H, W)``."""
+        feats, frustum = self._lift_frame(batch, images, t)
+        k, ida, cam2ref = batch["intrinsics"][:, t], batch["ida"][:, t], batch["cam2ref"][:, t]
+        cam2cur = batch["ref2cur"][:, t, None] @ cam2ref  # static world: ego motion only
+        bev = self.view_transformer.splat(frustum["depth"], frustum["context"], k, ida, cam2cur)
+        return feats, frustum, bev
+
+    def _lift_frame(self, batch: dict, images: torch.Tensor, t: int) -> tuple:
+        """Image features and frustum of frame ``t`` (no BEV map)."""
         img = images[:, t]
         b, n = img.shape[:2]
         feats = self.img_neck(self.img_backbone(img.flatten(0, 1)))
@@ -88,10 +96,24 @@ class BEVDepth(BaseDetector):
                              f"{tuple(feats.shape[-2:])}, not the view transformer's stride "
                              f"{self.view_transformer.stride}")
         k, ida, cam2ref = batch["intrinsics"][:, t], batch["ida"][:, t], batch["cam2ref"][:, t]
-        frustum = self.view_transformer.lift(feats, k, ida, cam2ref, batch["bda"][:, None])
-        cam2cur = batch["ref2cur"][:, t, None] @ cam2ref  # static world: ego motion only
-        bev = self.view_transformer.splat(frustum["depth"], frustum["context"], k, ida, cam2cur)
-        return feats, frustum, bev
+        return feats, self.view_transformer.lift(feats, k, ida, cam2ref, batch["bda"][:, None])
+
+    def lift_frames(self, batch: dict, frames) -> dict:
+        """The frustum of ``frames`` (indices into the batch's frames), for a consumer that needs
+        frames beyond the ``num_frames`` the BEV encoder uses (DORT with a longer history than its
+        detector). Each frame is lifted on its own, exactly as :meth:`extract_feat` lifts it.
+
+        Returns:
+            ``dict(depth=(B, T', N, D, h, w), context=(B, T', N, C, h, w))``, ``T' = len(frames)``.
+        """
+        frames = list(frames)
+        _check_batch(batch, REQUIRED_KEYS)
+        if frames and max(frames) >= batch["img"].shape[1]:
+            raise ValueError(f"BEVDepth.lift_frames: frame {max(frames)} asked for, but the batch has "
+                             f"{batch['img'].shape[1]} frames (set the dataset's num_frames)")
+        images = normalized_images(batch["img"], batch.get("metas"), "BEVDepth")
+        frusta = [self._lift_frame(batch, images, t)[1] for t in frames]
+        return {k: torch.stack([f[k] for f in frusta], dim=1) for k in ("depth", "context")}
 
     def extract_feat(self, batch: dict) -> dict:
         """Image features, the frustum and the encoded BEV map.

@@ -54,7 +54,8 @@ class DORT(BaseDetector):
         num_iters: recurrent iterations k (paper: 3).
         num_frames: frames the refinement uses, the current one first (None: every frame of the
             sample). 1 is the single-frame control: the current frame's local volume alone, no
-            temporal cost volume (the detector still sees all its frames).
+            temporal cost volume (the detector still sees all its frames). More frames than the
+            detector's own: it lifts the others too (``lift_frames``; the dataset must load them).
         share_backbone: reuse the detector's image features (True), as the paper does.
         freeze_proposal_detector: keep the detector frozen (eval mode, no gradients).
         proposal_source: training proposals, ``'detector' | 'noisy_gt' | 'both'``.
@@ -166,9 +167,24 @@ class DORT(BaseDetector):
             if "frustum" not in feats:
                 raise ValueError(f"DORT: {type(self.proposal_detector).__name__} has no frustum; "
                                  "give DORT a view_transformer config (e.g. LSSViewTransformer)")
-            feats["dort_frustum"] = dict(frustum=feats["frustum"], depth_bins=feats["depth_bins"],
-                                         stride=feats["stride"], own=False)
+            feats["dort_frustum"] = dict(frustum=self._longer_history(feats["frustum"], batch),
+                                         depth_bins=feats["depth_bins"], stride=feats["stride"], own=False)
         return feats
+
+    def _longer_history(self, frustum: dict, batch: dict) -> dict:
+        """The detector's frustum, extended by the frames DORT uses beyond those the detector's BEV
+        encoder takes (``num_frames`` above the detector's: e.g. 2 past keyframes around a 2-frame
+        BEVDepth). The detector lifts them as it lifts its own past frames, without gradients."""
+        have = frustum["depth"].shape[1]
+        if self.num_frames is None or self.num_frames <= have:
+            return frustum
+        lift = getattr(self.proposal_detector, "lift_frames", None)
+        if lift is None:
+            raise ValueError(f"DORT: num_frames={self.num_frames} but {type(self.proposal_detector).__name__} "
+                             f"lifts {have} frame(s) and has no lift_frames() for more")
+        with torch.no_grad():
+            extra = lift(batch, range(have, self.num_frames))
+        return {k: torch.cat([frustum[k], extra[k]], dim=1) for k in ("depth", "context")}
 
     def _cached_feat(self, batch: dict) -> dict:
         """Frustum and proposals of a frozen detector, from the per-sample cache when present."""
@@ -188,6 +204,11 @@ class DORT(BaseDetector):
                                         depth_bins=tuple(fr["depth_bins"]), stride=fr["stride"]))
         device = batch["intrinsics"].device  # the images may not be loaded at all
         entries = [self._cache.get(t) for t in tokens]
+        frames = entries[0]["depth"].shape[0]
+        if self.num_frames is not None and frames < self.num_frames:
+            raise ValueError(f"DORT: the detector cache {self._cache.cache_dir or '(in memory)'} holds {frames} "
+                             f"frame(s) per sample but num_frames={self.num_frames}; give this frame count "
+                             "its own cache_dir")
         frustum = {k: torch.stack([e[k] for e in entries]).to(device) for k in ("depth", "context")}
         return dict(dort_frustum=dict(frustum=frustum, depth_bins=entries[0]["depth_bins"],
                                       stride=entries[0]["stride"], own=False),
