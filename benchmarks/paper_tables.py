@@ -29,7 +29,9 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
    training scenes): every DORT run also trains on the training split of an N-scene synthetic set
    made with another seed, which the detectors never see. On 8 training scenes the refinement
    memorises them after about 300 iterations; with 24 more it keeps improving up to 1000
-   (docs/results.md, "Lever 2: more training scenes for DORT").
+   (docs/results.md, "Lever 2: more training scenes for DORT"). ``--dort-frames N`` (default: the
+   config's 2, the paper's 1 past keyframe): DORT refines from N frames; the 2-frame detector lifts
+   the others for it (``BEVDepth.lift_frames``), and they are cached apart.
 5. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
    difference over seeds with its standard error (``dort_plugin.analysis.statistics``).
 
@@ -38,10 +40,10 @@ includes)::
 
     python benchmarks/paper_tables.py --out docs/results [--seeds 0 1 2] \\
         [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables] \\
-        [--tables table5 table4 fig5 test_time] [--dort-extra-scenes 0]
+        [--tables table5 table4 fig5 test_time] [--dort-extra-scenes 0] [--dort-frames N]
 
 ``--smoke`` runs every stage for 2 iterations, 1 seed, on a tiny generated dataset (and 2 extra
-scenes) in a temporary directory (its numbers mean nothing; it keeps the script running).
+scenes, 3 frames) in a temporary directory (its numbers mean nothing; it keeps the script running).
 """
 from __future__ import annotations
 
@@ -215,20 +217,21 @@ def continued_detector(stages: Stages, det_cfg, det_ckpt, work: Path, iters: int
 
 
 def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: int, work: Path, iters: int,
-                        extra_roots=()):
+                        extra_roots=(), num_frames=None):
     motion, overrides = VARIANTS[(detector, variant)]
     cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / detector / f"{variant}_seed{seed}", iters,
-                           config=DETECTORS[detector]["dort"], extra_train_roots=extra_roots)
+                           config=DETECTORS[detector]["dort"], extra_train_roots=extra_roots, num_frames=num_frames)
     cfg.merge_from_dict(overrides)
     if motion == "gt":
         with_gt_annotations(cfg)
     return cfg
 
 
-def ablation_config(det_cfg, det_ckpt, name: str, seed: int, work: Path, iters: int, extra_roots=()):
+def ablation_config(det_cfg, det_ckpt, name: str, seed: int, work: Path, iters: int, extra_roots=(),
+                    num_frames=None):
     """The BEVDepth `pred` variant with one option of ``ABLATIONS`` changed."""
     cfg = demo.dort_config(det_cfg, det_ckpt, "pred", work / "bevdepth" / f"ablation_{name}_seed{seed}", iters,
-                           config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra_roots)
+                           config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra_roots, num_frames=num_frames)
     cfg.merge_from_dict(ABLATIONS[name])
     if not cfg.model.get("cache_detector_outputs", True):
         # Joint training: the detector learns again, from its own (augmented) pipeline and losses.
@@ -334,6 +337,8 @@ def markdown(result: dict) -> str:
              f"(seed 0) and frozen; each DORT variant {meta['dort_iters']} iterations per seed"
              + (f", on the detectors' training scenes plus the training split of a "
                 f"{meta['dort_extra_scenes']}-scene set they never saw" if meta.get("dort_extra_scenes") else "")
+             + (f", refining from {meta['dort_frames']} frames (the current keyframe and "
+                f"{meta['dort_frames'] - 1} past ones)" if meta.get("dort_frames") else "")
              + "; "
              f"{meta['stage_minutes']:.0f} min of stages"
              + (f" (and {meta['untimed_stages']} stages saved without their time)" if meta["untimed_stages"] else "")
@@ -407,7 +412,8 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     for seed in args.seeds:
         for (det, variant) in (v for v in VARIANTS if v[0] in needed):
             det_cfg, det_ckpt, _ = detectors[det]
-            cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters, extra)
+            cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters, extra,
+                                      args.dort_frames)
             print(f"[paper_tables] {det} {variant} seed {seed}", flush=True)
             row, ckpt = train_and_evaluate(stages, cfg, det, variant, seed, args.dort_iters)
             rows.setdefault((det, variant), []).append(row)
@@ -439,7 +445,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
         tables["test_time"] = test_time
     result = dict(tables, **(dict(fig5=fig5) if fig5 else {}), comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
-                            dort_extra_scenes=args.dort_extra_scenes,
+                            dort_extra_scenes=args.dort_extra_scenes, dort_frames=args.dort_frames,
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
@@ -452,7 +458,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             runs = []
             for seed in args.seeds[:ABLATION_SEEDS.get(name)]:
                 print(f"[paper_tables] ablation {name} seed {seed}", flush=True)
-                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters, extra)
+                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters, extra, args.dort_frames)
                 runs.append(train_and_evaluate(stages, cfg, "bevdepth", f"ablation_{name}", seed, args.dort_iters)[0])
             ablations[name] = per_seed(runs)
         if "joint" in args.ablations:
@@ -461,7 +467,8 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             seed = args.seeds[0]
             print(f"[paper_tables] ablation joint_control seed {seed}", flush=True)
             cfg = demo.dort_config(cont_cfg, cont_ckpt, "pred", work / "bevdepth" / f"joint_control_seed{seed}",
-                                   args.dort_iters, config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra)
+                                   args.dort_iters, config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra,
+                                   num_frames=args.dort_frames)
             ablations["detector_continued"] = per_seed([cont_row])
             ablations["joint_control"] = per_seed(
                 [train_and_evaluate(stages, cfg, "bevdepth", "joint_control", seed, args.dort_iters)[0]])
@@ -502,6 +509,9 @@ def main(argv=None) -> int:
     parser.add_argument("--dort-extra-scenes", type=int, default=0,
                         help="DORT also trains on the training split (0.8 N scenes) of an N-scene synthetic set "
                              "the detectors never saw (0: on their training scenes only)")
+    parser.add_argument("--dort-frames", type=int, default=None,
+                        help="frames DORT refines from, the current one first (default: its config's, 2); "
+                             "the BEVDepth detector lifts those beyond its own 2 for it")
     parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=TABLES,
                         help="what to measure (Table 5 always; without table4 the PGD detector is not trained)")
     parser.add_argument("--fig5-iters", type=int, nargs="+", default=list(FIG5_ITERS))
@@ -515,7 +525,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
     if args.smoke:
         args.seeds, args.detector_iters, args.dort_iters, args.fig5_iters = [0], 2, 2, [0, 1]
-        args.dort_extra_scenes = 2  # the extra-scenes path runs too
+        args.dort_extra_scenes, args.dort_frames = 2, 3  # the extra-scenes and longer-history paths run too
         with tempfile.TemporaryDirectory() as tmp:
             run(args, Path(tmp) / "data", Path(tmp) / "work", Path(tmp) / "out",
                 dict(scenes=2, samples_per_scene=3))

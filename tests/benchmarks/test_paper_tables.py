@@ -30,14 +30,15 @@ def _row(moving: float) -> dict:
 
 @pytest.fixture
 def fake_stages(pt, monkeypatch, tmp_path):
-    trained = {"detectors": [], "variants": [], "extra_roots": set(), "datasets": []}
+    trained = {"detectors": [], "variants": [], "extra_roots": set(), "datasets": [], "frames": set()}
 
     def train_detector(stages, name, root, work, iters):
         trained["detectors"].append(name)
         return f"{name}_cfg", f"{name}.pth", dict(_row(1.0), usable=True)
 
-    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters, extra_roots=()):
+    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters, extra_roots=(), num_frames=None):
         trained["extra_roots"].add(tuple(extra_roots))
+        trained["frames"].add(num_frames)
         return (detector, variant, seed)
 
     def train_and_evaluate(stages, cfg, detector, variant, seed, iters):
@@ -56,10 +57,10 @@ def fake_stages(pt, monkeypatch, tmp_path):
     return trained
 
 
-def _run(pt, tmp_path, *options, extra_scenes=0):
+def _run(pt, tmp_path, *options, extra_scenes=0, frames=None):
     args = pt.argparse.Namespace(seeds=[0, 1, 2], detector_iters=10, dort_iters=5, fig5_iters=[0, 1],
                                  ablations=[], machine="test", tables=list(options) or list(pt.TABLES),
-                                 dort_extra_scenes=extra_scenes)
+                                 dort_extra_scenes=extra_scenes, dort_frames=frames)
     return pt.run(args, tmp_path / "data", tmp_path / "work", tmp_path / "out", {})
 
 
@@ -106,6 +107,28 @@ def test_no_extra_scenes_by_request(pt, fake_stages, tmp_path):
     result = _run(pt, tmp_path, "table5", extra_scenes=0)
     assert fake_stages["extra_roots"] == {()} and len(fake_stages["datasets"]) == 1
     assert "never saw" not in pt.markdown(result)
+    assert fake_stages["frames"] == {None} and "past ones" not in pt.markdown(result)
+
+
+def test_dort_frames_reach_every_dort_variant_and_the_caption(pt, fake_stages, tmp_path):
+    result = _run(pt, tmp_path, "table5", "table4", frames=3)
+    assert fake_stages["frames"] == {3} and result["meta"]["dort_frames"] == 3
+    assert "refining from 3 frames (the current keyframe and 2 past ones)" in pt.markdown(result)
+
+
+def test_dort_frames_set_the_model_the_datasets_and_their_own_cache(pt, tmp_path):
+    """The real config builder: 3 frames around the 2-frame detector, the 1-frame control still 1."""
+    from dort_plugin import demo
+
+    root = tmp_path / "data"
+    det_cfg = demo.detector_config(root, tmp_path / "detector", iters=1)
+    ckpt = tmp_path / "detector" / "latest.pth"
+    pred = pt.dort_variant_config(det_cfg, ckpt, "bevdepth", "pred", 0, tmp_path, 5, (), 3)
+    single = pt.dort_variant_config(det_cfg, ckpt, "bevdepth", "single_frame", 0, tmp_path, 5, (), 3)
+    assert pred.model.num_frames == 3 and single.model.num_frames == 1
+    assert pred.train_dataloader.dataset.num_frames == pred.val_dataloader.dataset.num_frames == 3
+    assert pred.model.cache_dir == str(demo.detector_cache_dir(ckpt, 3)) != str(demo.detector_cache_dir(ckpt))
+    assert pt.digest(pred) != pt.digest(pt.dort_variant_config(det_cfg, ckpt, "bevdepth", "pred", 0, tmp_path, 5))
 
 
 def test_a_stage_trained_on_other_scenes_is_stale(pt):
