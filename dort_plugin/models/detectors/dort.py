@@ -53,7 +53,7 @@ class DORT(BaseDetector):
             given it is used even if the detector has one.
         num_iters: recurrent iterations k (paper: 3).
         num_frames: frames the refinement uses, the current one first (None: every frame of the
-            sample). 1 is the single-frame control: the current frame's local volume alone, no
+            detector's frustum). 1 is the single-frame control: the current frame's local volume alone, no
             temporal cost volume (the detector still sees all its frames). More frames than the
             detector's own: it lifts the others too (``lift_frames``; the dataset must load them).
         share_backbone: reuse the detector's image features (True), as the paper does.
