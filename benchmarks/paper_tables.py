@@ -42,7 +42,11 @@ includes)::
 
     python benchmarks/paper_tables.py --out docs/results [--seeds 0 1 2] \\
         [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables] \\
-        [--tables table5 table4 fig5 test_time] [--dort-extra-scenes 0] [--dort-frames N]
+        [--tables table5 table4 fig5 test_time] [--detectors bevdepth pgd] [--dort-extra-scenes 0] \\
+        [--dort-frames N]
+
+``--detectors pgd --tables table4`` measures Table 4's PGD rows alone (PGD, PGD + local volume, PGD +
+DORT), e.g. under another protocol, without training the BEVDepth detector and its variants.
 
 ``--smoke`` runs every stage for 2 iterations, 1 seed, on a tiny generated dataset (and 2 extra
 scenes, 3 frames) in a temporary directory (its numbers mean nothing; it keeps the script running).
@@ -315,20 +319,24 @@ def per_seed(rows: list) -> dict:
     return {m: [float(r[m]) for r in rows] for m in METRICS}
 
 
-def lookup(tables: dict, table: str, variant: str) -> dict:
+def lookup(tables: dict, table: str) -> dict | None:
+    """The rows of ``table`` (a dotted path, e.g. ``table4.pgd``), None where it was not measured."""
     node = tables
     for key in table.split("."):
-        node = node[key]
-    return node[variant]
+        node = node.get(key)
+        if node is None:
+            return None
+    return node
 
 
 def comparisons(tables: dict) -> list:
     """The paired comparisons of ``COMPARISONS`` whose table was measured."""
     out = []
     for table, a, b, metric, sign in COMPARISONS:
-        if table.split(".")[0] not in tables:
+        rows = lookup(tables, table)
+        if rows is None:
             continue
-        d = paired_difference(lookup(tables, table, a)[metric], lookup(tables, table, b)[metric])
+        d = paired_difference(rows[a][metric], rows[b][metric])
         out.append(dict(table=table, a=a, b=b, metric=metric, better="lower" if sign < 0 else "higher",
                         mean=d["mean"], se=d["se"], n=d["n"], holds_2se=holds(d, sign)))
     return out
@@ -359,11 +367,13 @@ def markdown(result: dict) -> str:
     cols = ("mAP", "mATE", "mAVE", "NDS", "AMOTA", "mATE_moving")
     head = "| row | " + " | ".join(cols) + " |"
     sep = "| --- |" + " --- |" * len(cols)
-    lines += ["**Table 5 analog (object motion, BEVDepth-style proposals)**", "", head, sep]
-    for v, r in result["table5"].items():
-        lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    if "table5" in result:
+        lines += ["**Table 5 analog (object motion, BEVDepth-style proposals)**", "", head, sep]
+        for v, r in result["table5"].items():
+            lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+        lines.append("")
     if "table4" in result:
-        lines += ["", "**Table 4 analog (local volume)**", "", head, sep]
+        lines += ["**Table 4 analog (local volume)**", "", head, sep]
         for det, rows in result["table4"].items():
             for v, r in rows.items():
                 lines.append(f"| {det} {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
@@ -414,8 +424,16 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     start = time.time()
     root = demo.ensure_dataset(root, **dataset_size)
     stages = Stages(work)
-    # Without Table 4 only the BEVDepth detector and its Table 5 variants are trained.
-    needed = DETECTORS if "table4" in args.tables else ("bevdepth",)
+    # Without Table 4 only the BEVDepth detector and its Table 5 variants are trained; without the
+    # BEVDepth detector (``--detectors pgd``), Table 4's PGD rows alone.
+    needed = [d for d in DETECTORS if d in args.detectors and (d == "bevdepth" or "table4" in args.tables)]
+    if not needed:
+        raise ValueError(f"paper_tables: nothing to measure with --detectors {' '.join(args.detectors)} and "
+                         f"--tables {' '.join(args.tables)} (the PGD detector has rows in table4 only)")
+    bevdepth = "bevdepth" in needed   # Table 5, Fig. 5, the test-time probe and the ablations build on it
+    if not bevdepth:
+        print("[paper_tables] no BEVDepth detector: Table 5, Fig. 5, the test-time probe and the ablations are "
+              "not measured", flush=True)
     detectors = {name: train_detector(stages, name, root, work, args.detector_iters) for name in needed}
     # DORT's own extra training scenes, which the detectors never see (another seed of the generator).
     extra = [demo.ensure_dataset(work / f"extra_scenes_{args.dort_extra_scenes}", **dict(
@@ -431,16 +449,20 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             row, ckpt = train_and_evaluate(stages, cfg, det, variant + suffix, seed, args.dort_iters)
             rows.setdefault((det, variant), []).append(row)
             checkpoints[(det, variant, seed)] = (cfg, ckpt)
-    table5 = {v: per_seed(rows[("bevdepth", v)]) for v in ("static", "pred", "gt", "single_frame")}
-    tables = dict(table5=table5)
+    tables = {}
+    if bevdepth:
+        tables["table5"] = {v: per_seed(rows[("bevdepth", v)]) for v in ("static", "pred", "gt", "single_frame")}
     if "table4" in args.tables:
-        tables["table4"] = {
-            "pgd": {"proposal": per_seed([detectors["pgd"][2]]),
-                    "local_volume": per_seed(rows[("pgd", "local_volume")]), "dort": per_seed(rows[("pgd", "dort")])},
-            "bevdepth": {"proposal": per_seed([detectors["bevdepth"][2]]), "dort": table5["pred"]},
-        }
+        tables["table4"] = {}
+        if "pgd" in needed:
+            tables["table4"]["pgd"] = {"proposal": per_seed([detectors["pgd"][2]]),
+                                       "local_volume": per_seed(rows[("pgd", "local_volume")]),
+                                       "dort": per_seed(rows[("pgd", "dort")])}
+        if bevdepth:
+            tables["table4"]["bevdepth"] = {"proposal": per_seed([detectors["bevdepth"][2]]),
+                                            "dort": tables["table5"]["pred"]}
     fig5 = {}
-    for variant in FIG5_VARIANTS if "fig5" in args.tables else ():
+    for variant in FIG5_VARIANTS if "fig5" in args.tables and bevdepth else ():
         per_iter = {}
         for k in args.fig5_iters:
             seeds_rows = []
@@ -451,23 +473,23 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             per_iter[str(k)] = per_seed(seeds_rows)
         fig5[variant] = per_iter
     test_time = {}
-    for trained, test in TEST_TIME_PAIRS if "test_time" in args.tables else ():
+    for trained, test in TEST_TIME_PAIRS if "test_time" in args.tables and bevdepth else ():
         runs = [evaluate_test_time(stages, *checkpoints[("bevdepth", trained, seed)],
                                    f"bevdepth_{trained}{suffix}_seed{seed}", test) for seed in args.seeds]
-        test_time.setdefault(trained, {trained: table5[trained]})[test] = per_seed(runs)
+        test_time.setdefault(trained, {trained: tables["table5"][trained]})[test] = per_seed(runs)
     if test_time:
         tables["test_time"] = test_time
     result = dict(tables, **(dict(fig5=fig5) if fig5 else {}), comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
-                            dort_extra_scenes=args.dort_extra_scenes, dort_frames=args.dort_frames,
+                            detectors=needed, dort_extra_scenes=args.dort_extra_scenes, dort_frames=args.dort_frames,
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
                             machine=args.machine))
     write(result, out, start)  # the paper's tables first: the ablations below take long
-    if args.ablations:
+    if args.ablations and bevdepth:
         det_cfg, det_ckpt, _ = detectors["bevdepth"]
-        ablations = {"pred": table5["pred"]}
+        ablations = {"pred": tables["table5"]["pred"]}
         for name in args.ablations:
             runs = []
             for seed in args.seeds[:ABLATION_SEEDS.get(name)]:
@@ -528,13 +550,19 @@ def main(argv=None) -> int:
                         help="frames DORT refines from, the current one first (default: its config's, 2); "
                              "the BEVDepth detector lifts those beyond its own 2 for it")
     parser.add_argument("--tables", nargs="+", default=list(TABLES), choices=TABLES,
-                        help="what to measure (Table 5 always; without table4 the PGD detector is not trained)")
+                        help="what to measure (Table 5 always, with the BEVDepth detector; without table4 the PGD "
+                             "detector is not trained)")
+    parser.add_argument("--detectors", nargs="+", default=list(DETECTORS), choices=list(DETECTORS),
+                        help="the proposal detectors measured (pgd alone: Table 4's PGD rows, nothing of Table 5, "
+                             "Fig. 5, the test-time probe or the ablations, which build on BEVDepth)")
     parser.add_argument("--fig5-iters", type=int, nargs="+", default=list(FIG5_ITERS))
     parser.add_argument("--ablations", nargs="*", default=list(ABLATIONS), choices=list(ABLATIONS),
                         help="the options of docs/paper_vs_ours.md measured against `pred` (none: skip)")
     parser.add_argument("--machine", default="the 2-core CPU machine", help="named in the tables' caption")
     parser.add_argument("--smoke", action="store_true", help="2 iterations, 1 seed, a tiny dataset")
     args = parser.parse_args(argv)
+    if "bevdepth" not in args.detectors and "table4" not in args.tables:
+        parser.error("--detectors pgd measures Table 4's PGD rows only: add table4 to --tables")
     if len(args.seeds) < 3 and not args.smoke:
         print(f"paper_tables: warning: {len(args.seeds)} seed(s); a comparison needs at least 3 to be judged",
               file=sys.stderr)

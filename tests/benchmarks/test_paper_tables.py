@@ -60,10 +60,11 @@ def fake_stages(pt, monkeypatch, tmp_path):
     return trained
 
 
-def _run(pt, tmp_path, *options, extra_scenes=0, frames=None):
+def _run(pt, tmp_path, *options, extra_scenes=0, frames=None, detectors=None, ablations=()):
     args = pt.argparse.Namespace(seeds=[0, 1, 2], detector_iters=10, dort_iters=5, fig5_iters=[0, 1],
-                                 ablations=[], machine="test", tables=list(options) or list(pt.TABLES),
-                                 dort_extra_scenes=extra_scenes, dort_frames=frames)
+                                 ablations=list(ablations), machine="test", tables=list(options) or list(pt.TABLES),
+                                 detectors=detectors or list(pt.DETECTORS), dort_extra_scenes=extra_scenes,
+                                 dort_frames=frames)
     return pt.run(args, tmp_path / "data", tmp_path / "work", tmp_path / "out", {})
 
 
@@ -94,6 +95,31 @@ def test_every_table_by_default(pt, fake_stages, tmp_path):
     assert {c["table"].split(".")[0] for c in result["comparisons"]} == {"table5", "table4", "test_time"}
     text = pt.markdown(result)
     assert all(s in text for s in ("Table 4 analog", "Fig. 5 analog", "Motion at test time"))
+
+
+def test_pgd_alone_trains_only_its_detector_and_table4_rows(pt, fake_stages, tmp_path):
+    """``--detectors pgd``: Table 4's PGD rows under any protocol, without the BEVDepth detector,
+    Table 5, Fig. 5, the test-time probe or the ablations (which all build on BEVDepth)."""
+    result = _run(pt, tmp_path, extra_scenes=5, detectors=["pgd"], ablations=["exact_cells"])
+    assert fake_stages["detectors"] == ["pgd"]
+    assert sorted({v for _, v, _ in fake_stages["variants"]}) == ["dort", "local_volume"]
+    assert len(fake_stages["variants"]) == 6                        # 2 variants x 3 seeds
+    assert "pgd_dort_extra_scenes_5_seed2" in fake_stages["stages"]
+    assert set(result) == {"table4", "comparisons", "meta"} and set(result["table4"]) == {"pgd"}
+    assert result["meta"]["detectors"] == ["pgd"]
+    # only the PGD comparisons; dort 0.85 vs local_volume 0.9 on moving-object mATE, in every seed
+    assert {(c["table"], c["a"], c["b"]) for c in result["comparisons"]} == {
+        ("table4.pgd", "dort", "proposal"), ("table4.pgd", "local_volume", "proposal"),
+        ("table4.pgd", "dort", "local_volume")}
+    text = pt.markdown(result)
+    assert "Table 4 analog" in text and "Table 5 analog" not in text and "| bevdepth" not in text
+    assert "| pgd dort | 0.3000 ± 0.0000 |" in text
+
+
+def test_pgd_alone_without_table4_is_refused(pt, capsys):
+    with pytest.raises(SystemExit):
+        pt.main(["--detectors", "pgd", "--tables", "table5"])
+    assert "add table4 to --tables" in capsys.readouterr().err
 
 
 def test_extra_scenes_are_generated_with_another_seed_and_given_to_every_dort_variant(pt, fake_stages, tmp_path):
