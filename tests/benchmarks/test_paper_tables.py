@@ -107,7 +107,7 @@ def test_pgd_alone_trains_only_its_detector_and_table4_rows(pt, fake_stages, tmp
     assert "pgd_dort_extra_scenes_5_seed2" in fake_stages["stages"]
     assert set(result) == {"table4", "comparisons", "meta"} and set(result["table4"]) == {"pgd"}
     assert result["meta"]["detectors"] == ["pgd"]
-    # only the PGD comparisons; dort 0.85 vs local_volume 0.9 on moving-object mATE, in every seed
+    # only the comparisons of the PGD table, the others were not measured
     assert {(c["table"], c["a"], c["b"]) for c in result["comparisons"]} == {
         ("table4.pgd", "dort", "proposal"), ("table4.pgd", "local_volume", "proposal"),
         ("table4.pgd", "dort", "local_volume")}
