@@ -55,11 +55,20 @@ from dort_plugin import demo
 from dort_plugin.engine.runner import Runner, move_to_device
 
 
-def batches(runner, cfg, split: str, limit: int):
+def split_loader_config(cfg, split: str) -> dict:
+    """``cfg``'s training loader (its pipeline loads the annotations) reading ``split`` in order.
+
+    DORT trained on extra scenes reads a ``ConcatDataset``: its first part is the detector's own
+    dataset, whose root holds the split asked for (the extra sets' val scenes are never evaluated)."""
     dl = copy.deepcopy(cfg.train_dataloader)
+    dl["dataset"] = demo.dataset_parts(dl["dataset"])[0]
     dl["dataset"]["split"] = split
     dl["sampler"] = dict(type="DefaultSampler", shuffle=False)
-    for i, batch in enumerate(runner.build_dataloader(dl, train=False)):
+    return dl
+
+
+def batches(runner, cfg, split: str, limit: int):
+    for i, batch in enumerate(runner.build_dataloader(split_loader_config(cfg, split), train=False)):
         if i >= limit:
             return
         yield move_to_device(batch, runner.device)
