@@ -289,3 +289,32 @@ def test_more_frames_than_the_detector_lifts_the_others_as_its_own(tmp_path, dev
     longer = MODELS.build(dort_cfg(num_frames=3, **kw)).train()
     with pytest.raises(ValueError, match=r"holds 2 frame\(s\) per sample but num_frames=3"):
         longer.loss(tiny_batch(3))
+
+
+def test_coarse_grid_refines_first_from_larger_volumes_of_the_same_motion():
+    torch.manual_seed(0)
+    head = dict(type="RecurrentRefineHead", block_channels=(16, 16, 8), mlp_channels=(16, 16, 8), coarse_iters=1)
+    model = MODELS.build(dort_cfg(motion="static", refine_head=head,
+                                  coarse_grid=dict(xy_range=(-4.0, 4.0), cell_size=2.0))).train()
+    coarse, fine = model.coarse_roi_extractor, model.roi_extractor
+    assert coarse.motion == fine.motion == "static" and coarse.axes == fine.axes
+    assert coarse.grid_shape == (1, 4, 4) and fine.grid_shape == (2, 4, 4)
+    assert sorted(set(coarse.offsets[:, 0].tolist())) == [-3.0, -1.0, 1.0, 3.0]   # 2 m cells over +-4 m
+    calls = []
+    for name, extractor in (("coarse", coarse), ("fine", fine)):
+        original = extractor.forward
+        extractor.forward = lambda *a, _o=original, _n=name, **kw: (calls.append(_n), _o(*a, **kw))[1]
+    losses = model.loss(tiny_batch(2))
+    assert calls == ["coarse", "fine", "fine"]                                   # num_iters 3: 1 coarse + 2 fine
+    assert losses["num_matched"] > 0
+    losses["loss_refine"].backward()
+    assert model.refine_head.coarse_net.out.weight.grad.abs().sum() > 0
+    assert model.refine_head.net.out.weight.grad.abs().sum() > 0
+
+
+def test_coarse_grid_and_coarse_iters_go_together():
+    head = dict(type="RecurrentRefineHead", block_channels=(16, 16, 8), mlp_channels=(16, 16, 8))
+    with pytest.raises(ValueError, match="coarse_grid and refine_head.coarse_iters"):
+        MODELS.build(dort_cfg(coarse_grid=dict(xy_range=(-4.0, 4.0), cell_size=2.0), refine_head=head))
+    with pytest.raises(ValueError, match="coarse_grid and refine_head.coarse_iters"):
+        MODELS.build(dort_cfg(refine_head=dict(head, coarse_iters=1)))

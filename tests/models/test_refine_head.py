@@ -338,3 +338,35 @@ def test_3d_blocks_see_the_height_that_averaging_loses(device):
     assert _fit_height_sign(1, device) < 0.2
     with pytest.raises(ValueError, match="num_3d_blocks"):
         RefineNet(3, block_channels=(4,), spatial_size=(5, 5), num_3d_blocks=2)
+
+
+def test_coarse_iterations_read_the_coarse_volumes_with_their_own_net(device):
+    torch.manual_seed(0)
+    head = tiny_head(coarse_iters=1, coarse_spatial_size=(3, 3)).to(device)
+    assert head.coarse_net is not None and head.coarse_net is not head.net
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]] * 2, device=device)
+    calls = []
+
+    def volumes(kind, size):
+        def extract(b):
+            calls.append(kind)
+            return torch.rand(b.shape[0], 2, 4, 2, size, size).to(device)
+        return extract
+    dt, valid = torch.tensor([[0.0, 0.5]] * 2, device=device), torch.ones(2, 2, dtype=torch.bool, device=device)
+    final, its = head(boxes, volumes("fine", 5), dt, valid, num_iters=3, extract_coarse=volumes("coarse", 3))
+    assert calls == ["coarse", "fine", "fine"] and len(its) == 3 and final.shape == (2, 9)
+    # The coarse iteration's residuals are the coarse net's: only it gets their gradient.
+    target = boxes.clone()
+    target[:, 0] += 1.0
+    loss = head.loss(its[:1], target, torch.ones(2, dtype=torch.bool, device=device))["loss_refine"]
+    loss.backward()
+    assert head.coarse_net.out.weight.grad.abs().sum() > 0 and head.net.out.weight.grad is None
+    with pytest.raises(ValueError, match="needs extract_coarse"):
+        head(boxes, volumes("fine", 5), dt, valid)
+
+
+def test_coarse_iterations_need_the_coarse_volume_size():
+    with pytest.raises(ValueError, match="coarse_spatial_size"):
+        tiny_head(coarse_iters=1)
+    with pytest.raises(ValueError, match="coarse_iters must be a whole number"):
+        tiny_head(coarse_iters=-1, coarse_spatial_size=(3, 3))

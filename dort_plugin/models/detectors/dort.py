@@ -49,6 +49,10 @@ class DORT(BaseDetector):
         roi_extractor: ``LocalVolumeRoIExtractor`` config (its ``motion`` picks pred/static/gt).
         refine_head: ``RecurrentRefineHead`` config; ``in_channels`` defaults to the frustum's
             context channels and ``spatial_size`` to the RoI extractor's (Y, X) cells.
+        coarse_grid: None (the paper) or options of ``roi_extractor`` (e.g.
+            ``dict(xy_range=(-10.0, 10.0), cell_size=1.6)``) that make the coarse RoI extractor of the
+            head's first ``refine_head.coarse_iters`` iterations (its motion and axes are the
+            extractor's); both must be given together.
         view_transformer: ``LSSViewTransformer`` config for detectors without a frustum; when
             given it is used even if the detector has one.
         num_iters: recurrent iterations k (paper: 3).
@@ -78,7 +82,8 @@ class DORT(BaseDetector):
     """
 
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
-                 view_transformer: dict | None = None, num_iters: int = 3, num_frames: int | None = None,
+                 coarse_grid: dict | None = None, view_transformer: dict | None = None, num_iters: int = 3,
+                 num_frames: int | None = None,
                  share_backbone: bool = True,
                  freeze_proposal_detector: bool = True, proposal_source: str = "detector",
                  noisy_gt: dict | None = None, max_proposals: int = 100,
@@ -103,6 +108,13 @@ class DORT(BaseDetector):
             else:
                 refine_head["in_channels"] = self.proposal_detector.view_transformer.context_channels
         refine_head.setdefault("spatial_size", self.roi_extractor.grid_shape[1:])
+        if (coarse_grid is None) != (not refine_head.get("coarse_iters", 0)):
+            raise ValueError("DORT: coarse_grid and refine_head.coarse_iters > 0 go together (got coarse_grid="
+                             f"{coarse_grid!r}, coarse_iters={refine_head.get('coarse_iters', 0)!r})")
+        self.coarse_roi_extractor = None
+        if coarse_grid is not None:
+            self.coarse_roi_extractor = MODELS.build(dict(roi_extractor, **coarse_grid))
+            refine_head.setdefault("coarse_spatial_size", self.coarse_roi_extractor.grid_shape[1:])
         self.refine_head = MODELS.build(refine_head)
         self.noisy_gt = MODELS.build(noisy_gt) if noisy_gt else None
         self.num_iters = num_iters
@@ -288,14 +300,18 @@ class DORT(BaseDetector):
         """
         fr = feats["dort_frustum"]
         frustum, batch = self._frames_used(fr["frustum"], batch)
-        extract = lambda b: self.roi_extractor(b, batch_idx, frustum, batch, fr["depth_bins"],  # noqa: E731
-                                               fr["stride"], gt_velocity=gt_velocity)[0]
+        def extractor(roi_extractor):
+            if roi_extractor is None:
+                return None
+            return lambda b: roi_extractor(b, batch_idx, frustum, batch, fr["depth_bins"], fr["stride"],
+                                           gt_velocity=gt_velocity)[0]
         # A volume turned to its camera (or heading) predicts residuals in its own axes.
         axes_of = None if self.roi_extractor.axes == "ego" else \
             (lambda b: self.roi_extractor.grid_yaw(b, batch["cam2ref"][batch_idx, 0]))  # noqa: E731
         time_offsets = batch["time_offsets"].to(boxes)[batch_idx]
         frame_valid = batch["frame_valid"].to(boxes.device)[batch_idx]
-        return self.refine_head(boxes, extract, time_offsets, frame_valid, self.num_iters, axes_of)
+        return self.refine_head(boxes, extractor(self.roi_extractor), time_offsets, frame_valid, self.num_iters,
+                                axes_of, extract_coarse=extractor(self.coarse_roi_extractor))
 
     def loss(self, batch: dict, feats: dict | None = None) -> dict:
         feats = feats or self.extract_feat(batch)

@@ -59,14 +59,26 @@ class RecurrentRefineHead(nn.Module):
             (``DecoupledRefineNet``), e.g. ``((0, 1), (2, 3, 4, 5, 6), (7, 8))``.
         num_3d_blocks: the first RefineNet blocks that are 3D convolutions on the whole volume
             (the paper's 2D/3D residual convolutions; 0: all 2D after averaging over height).
+        coarse_iters: the first iterations that refine from coarser, larger local volumes (DORT's
+            ``coarse_grid``) with a RefineNet of their own (``coarse_net``), before the paper's
+            fine ones; 0 (the paper): none. Why: with a poor initial velocity, an object that moves
+            more than the fine volume's half-width between frames is outside its past volume
+            (docs/results.md, "Lever 5").
+        coarse_spatial_size: (Y, X) cells of the coarse volumes (DORT fills it in).
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
                  mlp_channels=(256, 128, 64), fusion: str = "softmax_neg_sigma",
                  loss_refine=dict(type="LaplacianLoss"), coder=dict(type="BoxResidualCoder"),
                  pooling: str = "flatten", spatial_size=None, cost: str = "concat",
-                 attribute_groups=None, num_3d_blocks: int = 0, search_radius: int = 3):
+                 attribute_groups=None, num_3d_blocks: int = 0, search_radius: int = 3,
+                 coarse_iters: int = 0, coarse_spatial_size=None):
         super().__init__()
+        if not (isinstance(coarse_iters, int) and coarse_iters >= 0):
+            raise ValueError(f"RecurrentRefineHead: coarse_iters must be a whole number >= 0, got {coarse_iters!r}")
+        if coarse_iters and pooling == "flatten" and coarse_spatial_size is None:
+            raise ValueError("RecurrentRefineHead: coarse_iters > 0 needs coarse_spatial_size=(Y, X) of the "
+                             "coarse volumes (DORT's coarse_grid)")
         if cost not in COSTS:
             raise ValueError(f"RecurrentRefineHead: cost must be one of {COSTS}, got {cost!r}")
         if cost == "concat_search" and not (isinstance(search_radius, int) and search_radius >= 1):
@@ -81,8 +93,12 @@ class RecurrentRefineHead(nn.Module):
         net_args = dict(block_channels=block_channels, mlp_channels=mlp_channels,
                         code_size=self.coder.code_size, pooling=pooling, spatial_size=spatial_size,
                         num_3d_blocks=num_3d_blocks)
-        self.net = (RefineNet(cost_channels, **net_args) if attribute_groups is None
-                    else DecoupledRefineNet(cost_channels, attribute_groups, **net_args))
+        def build_net(**args):
+            return (RefineNet(cost_channels, **args) if attribute_groups is None
+                    else DecoupledRefineNet(cost_channels, attribute_groups, **args))
+        self.net = build_net(**net_args)
+        self.coarse_iters = coarse_iters
+        self.coarse_net = build_net(**dict(net_args, spatial_size=coarse_spatial_size)) if coarse_iters else None
         self.fusion = fusion
         self.loss_refine = MODELS.build(loss_refine)
 
@@ -99,19 +115,21 @@ class RecurrentRefineHead(nn.Module):
         """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1 [+ E], Z, Y, X) cost volumes."""
         return self.cost_parts(volumes, time_offsets).dense()
 
-    def refine_once(self, boxes, volumes, time_offsets, frame_valid, axes_yaw=None):
+    def refine_once(self, boxes, volumes, time_offsets, frame_valid, axes_yaw=None, net=None):
         """One iteration: per-frame residuals and log σ (R, T, 9), and the fused update
-        (residuals in the volumes' axes, turned by ``axes_yaw`` (R,) from the reference frame's)."""
+        (residuals in the volumes' axes, turned by ``axes_yaw`` (R,) from the reference frame's).
+        ``net``: the RefineNet to use (default ``self.net``)."""
         R, T = volumes.shape[:2]
         # In parts: RefineNet's first convolutions read them without the concatenation (cost_volume.py).
-        residuals, log_sigma = self.net(self.cost_parts(volumes, time_offsets))
+        residuals, log_sigma = (net or self.net)(self.cost_parts(volumes, time_offsets))
         code = self.coder.code_size
         residuals, log_sigma = residuals.view(R, T, code), log_sigma.view(R, T, code)
         fused = fuse_estimates(residuals, log_sigma, frame_valid, self.fusion)
         return residuals, log_sigma, self.coder.decode(boxes, fused, axes_yaw)
 
-    def forward(self, boxes, extract, time_offsets, frame_valid, num_iters: int = 3, axes_of=None):
-        """Refines boxes ``num_iters`` times.
+    def forward(self, boxes, extract, time_offsets, frame_valid, num_iters: int = 3, axes_of=None,
+                extract_coarse=None):
+        """Refines boxes ``num_iters`` times (the first ``coarse_iters`` of them on coarse volumes).
 
         Args:
             boxes: (R, 9) proposals in the current reference frame.
@@ -123,21 +141,27 @@ class RecurrentRefineHead(nn.Module):
             axes_of: optional ``boxes (R, 9) -> (R,)`` heading of each box's volume axes (the
                 extractor's ``grid_yaw``); the BEV position and velocity residuals are then
                 predicted in those axes. None: the volumes are in the reference frame's axes.
+            extract_coarse: like ``extract``, the coarse volumes (required when ``coarse_iters`` > 0;
+                their axes are those of ``axes_of``).
 
         Returns:
             final boxes (R, 9) and a list of per-iteration dicts (``boxes`` the iteration started
             from, ``residuals``, ``log_sigma`` (R, T, 9), ``mask`` (R, T, 9), ``refined``,
             ``axes_yaw`` (R,) or None).
         """
+        if self.coarse_iters and extract_coarse is None:
+            raise ValueError("RecurrentRefineHead: coarse_iters > 0 needs extract_coarse (DORT's coarse_grid)")
         iterations = []
         if boxes.shape[0] == 0:  # a batch without proposals: nothing to refine
             return boxes, iterations
         frame_valid = frame_valid.clone()
         frame_valid[:, 0] = True  # the current frame's own estimate always exists
-        for _ in range(num_iters):
-            volumes = extract(boxes)
+        for i in range(num_iters):
+            coarse = i < self.coarse_iters
+            volumes = (extract_coarse if coarse else extract)(boxes)
             axes_yaw = None if axes_of is None else axes_of(boxes)
-            residuals, log_sigma, refined = self.refine_once(boxes, volumes, time_offsets, frame_valid, axes_yaw)
+            residuals, log_sigma, refined = self.refine_once(boxes, volumes, time_offsets, frame_valid, axes_yaw,
+                                                             self.coarse_net if coarse else self.net)
             iterations.append(dict(boxes=boxes, residuals=residuals, log_sigma=log_sigma, refined=refined,
                                    mask=frame_valid[..., None].expand_as(residuals), axes_yaw=axes_yaw))
             boxes = refined.detach()
