@@ -59,10 +59,14 @@ def split_loader_config(cfg, split: str) -> dict:
     """``cfg``'s training loader (its pipeline loads the annotations) reading ``split`` in order.
 
     DORT trained on extra scenes reads a ``ConcatDataset``: its first part is the detector's own
-    dataset, whose root holds the split asked for (the extra sets' val scenes are never evaluated)."""
+    dataset, whose root holds the split asked for (the extra sets' val scenes are never evaluated).
+    A training pipeline that skips the images (its detector cache was complete) loads them again:
+    the probed split is not in the cache."""
     dl = copy.deepcopy(cfg.train_dataloader)
     dl["dataset"] = demo.dataset_parts(dl["dataset"])[0]
     dl["dataset"]["split"] = split
+    dl["dataset"]["pipeline"] = [{k: v for k, v in step.items() if k != "with_images"}
+                                 for step in dl["dataset"]["pipeline"]]
     dl["sampler"] = dict(type="DefaultSampler", shuffle=False)
     return dl
 

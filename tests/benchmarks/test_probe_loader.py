@@ -36,6 +36,8 @@ def test_val_loader_reads_the_detectors_own_val_split(probe, roots, extra_scenes
     cfg = demo.dort_config(det_cfg, tmp / "detector" / "untrained.pth", "pred", tmp / "dort", 1,
                            extra_train_roots=[extra] if extra_scenes else ())
     assert (cfg.train_dataloader.dataset.type == "ConcatDataset") == extra_scenes
+    for part in demo.dataset_parts(cfg.train_dataloader.dataset):   # as a complete detector cache leaves it
+        part["pipeline"][0] = dict(part["pipeline"][0], with_images=False)
     dl = probe.split_loader_config(cfg, "val")
     dataset_cfg = {k: v for k, v in dl["dataset"].items() if k != "type"}
     assert dl["dataset"]["type"] == "NuScenesDataset" and dataset_cfg["split"] == "val"
@@ -43,9 +45,12 @@ def test_val_loader_reads_the_detectors_own_val_split(probe, roots, extra_scenes
     assert dl["sampler"] == dict(type="DefaultSampler", shuffle=False)
     # The training pipeline: the probes compare with the ground truth it loads.
     assert any(step["type"] == "LoadAnnotations3D" for step in dataset_cfg["pipeline"])
+    # The val samples are not in the detector cache: their images are loaded.
+    assert dataset_cfg["pipeline"][0] == dict(type="LoadMultiViewImages")
     got = [info["token"] for info in NuScenesDataset(**dataset_cfg).infos]
     want = [info["token"] for info in load_split_infos(own, "v1.0-trainval", "val")]
     train = {info["token"] for info in load_split_infos(own, "v1.0-trainval", "train")}
     assert got == want and len(got) == 3 and not train & set(got)
     # The config itself is left as it was.
     assert (cfg.train_dataloader.dataset.type == "ConcatDataset") == extra_scenes
+    assert demo.dataset_parts(cfg.train_dataloader.dataset)[0]["pipeline"][0]["with_images"] is False
