@@ -61,9 +61,9 @@ class RecurrentRefineHead(nn.Module):
             (the paper's 2D/3D residual convolutions; 0: all 2D after averaging over height).
         coarse_iters: the first iterations that refine from coarser, larger local volumes (DORT's
             ``coarse_grid``) with a RefineNet of their own (``coarse_net``), before the paper's
-            fine ones; 0 (the paper): none. Why: with a poor initial velocity, an object that moves
-            more than the fine volume's half-width between frames is outside its past volume
-            (docs/results.md, "Lever 5").
+            fine ones; 0 (the paper): none. The idea: with a poor initial velocity, an object that
+            moves more than the fine volume's half-width between frames is outside its past volume.
+            Measured: no better velocity (docs/results.md, "Lever 5"); kept as an option.
         coarse_spatial_size: (Y, X) cells of the coarse volumes (DORT fills it in).
     """
 
