@@ -121,7 +121,7 @@ class RecurrentRefineHead(nn.Module):
         ``net``: the RefineNet to use (default ``self.net``)."""
         R, T = volumes.shape[:2]
         # In parts: RefineNet's first convolutions read them without the concatenation (cost_volume.py).
-        residuals, log_sigma = (net or self.net)(self.cost_parts(volumes, time_offsets))
+        residuals, log_sigma = (self.net if net is None else net)(self.cost_parts(volumes, time_offsets))
         code = self.coder.code_size
         residuals, log_sigma = residuals.view(R, T, code), log_sigma.view(R, T, code)
         fused = fuse_estimates(residuals, log_sigma, frame_valid, self.fusion)
