@@ -49,10 +49,6 @@ class DORT(BaseDetector):
         roi_extractor: ``LocalVolumeRoIExtractor`` config (its ``motion`` picks pred/static/gt).
         refine_head: ``RecurrentRefineHead`` config; ``in_channels`` defaults to the frustum's
             context channels and ``spatial_size`` to the RoI extractor's (Y, X) cells.
-        coarse_grid: None (the paper) or options of ``roi_extractor`` (e.g.
-            ``dict(xy_range=(-10.0, 10.0), cell_size=1.6)``) that make the coarse RoI extractor of the
-            head's first ``refine_head.coarse_iters`` iterations (its motion and axes are the
-            extractor's); both must be given together.
         view_transformer: ``LSSViewTransformer`` config for detectors without a frustum; when
             given it is used even if the detector has one.
         num_iters: recurrent iterations k (paper: 3).
@@ -79,18 +75,22 @@ class DORT(BaseDetector):
             random image/BEV augmentation): the cache is keyed by sample token.
         cache_dir: with ``cache_detector_outputs``, also keep the cache on disk there (see
             ``detector_cache.py``), so later runs around the same detector checkpoint reuse it.
+        coarse_grid: None (the paper) or options of ``roi_extractor`` (e.g.
+            ``dict(xy_range=(-10.0, 10.0), cell_size=1.6)``) that make the coarse RoI extractor of the
+            head's first ``refine_head.coarse_iters`` iterations (its motion and axes are the
+            extractor's); both must be given together.
     """
 
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
-                 coarse_grid: dict | None = None, view_transformer: dict | None = None, num_iters: int = 3,
-                 num_frames: int | None = None,
+                 view_transformer: dict | None = None, num_iters: int = 3, num_frames: int | None = None,
                  share_backbone: bool = True,
                  freeze_proposal_detector: bool = True, proposal_source: str = "detector",
                  noisy_gt: dict | None = None, max_proposals: int = 100,
                  assigner: dict = dict(type="NearestCenterAssigner", max_distance=2.0),
                  proposal_jitter: dict | None = None,
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
-                 cache_detector_outputs: bool = False, cache_dir: str | None = None):
+                 cache_detector_outputs: bool = False, cache_dir: str | None = None,
+                 coarse_grid: dict | None = None):
         super().__init__()
         if proposal_source not in PROPOSAL_SOURCES:
             raise ValueError(f"DORT: proposal_source must be one of {PROPOSAL_SOURCES}, got {proposal_source!r}")
