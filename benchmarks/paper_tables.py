@@ -33,7 +33,11 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
    config's 2, the paper's 1 past keyframe): DORT refines from N frames; the 2-frame detector lifts
    the others for it (``BEVDepth.lift_frames``), and they are cached apart. Runs under either
    option are named apart in ``--work-dir`` (e.g. ``bevdepth/pred_extra_scenes_30_frames3_seed0``),
-   so one work dir keeps the runs of several protocols.
+   so one work dir keeps the runs of several protocols. ``--detector-extra-scenes``: the proposal
+   detectors train on the extra scenes' training split too (``bevdepth/detector_extra_scenes_30``;
+   the DORT runs around them are ``..._extra_scenes_30_shared_...``). ``--extra-val``: Table 5 is
+   also scored on the extra scenes' val split (``table5_extra_val``, with the same comparisons),
+   which no detector or DORT run trains on: 3x the samples of the main val split.
 5. Each metric: mean +- standard deviation over seeds, and for each comparison the mean paired
    difference over seeds with its standard error (``dort_plugin.analysis.statistics``).
 
@@ -43,7 +47,7 @@ includes)::
     python benchmarks/paper_tables.py --out docs/results [--seeds 0 1 2] \\
         [--detector-iters 720] [--dort-iters 300] [--work-dir work_dirs/paper_tables] \\
         [--tables table5 table4 fig5 test_time] [--detectors bevdepth pgd] [--dort-extra-scenes 0] \\
-        [--dort-frames N]
+        [--detector-extra-scenes] [--extra-val] [--dort-frames N]
 
 ``--detectors pgd --tables table4`` measures Table 4's PGD rows alone (PGD, PGD + local volume, PGD +
 DORT), e.g. under another protocol, without training the BEVDepth detector and its variants.
@@ -111,18 +115,23 @@ TEST_TIME = {"static": {"model.roi_extractor.motion": "static"},
              "current_only": {"model.num_frames": 1}}
 TEST_TIME_PAIRS = (("pred", "static"), ("pred", "gt"), ("pred", "current_only"),
                    ("gt", "pred"), ("gt", "current_only"))
+TABLE5_VARIANTS = ("static", "pred", "gt", "single_frame")
 FIG5_VARIANTS = ("pred", "static")
 FIG5_ITERS = (0, 1, 2, 3, 4, 5)
 # What ``--tables`` can pick; Table 5 is always measured (Table 4's BEVDepth row and the probes use it).
 TABLES = ("table5", "table4", "fig5", "test_time")
 # ``--dort-extra-scenes`` are generated with this seed (the main set has seed 0): new scenes, new tokens.
 EXTRA_SCENES_SEED = 1
-# The claims the paper makes, as (table, a, b, metric, sign): a beats b when sign * (a - b) > 0.
-COMPARISONS = [
-    ("table5", "gt", "pred", "mATE_moving", -1),
-    ("table5", "pred", "static", "mATE_moving", -1),
-    ("table5", "pred", "single_frame", "mATE_moving", -1),
-    ("table5", "pred", "static", "mAVE", -1),
+# Table 5's claims, as (a, b, metric, sign): a beats b when sign * (a - b) > 0.
+TABLE5_CLAIMS = [
+    ("gt", "pred", "mATE_moving", -1),
+    ("pred", "static", "mATE_moving", -1),
+    ("pred", "single_frame", "mATE_moving", -1),
+    ("pred", "static", "mAVE", -1),
+]
+# The claims the paper makes, as (table, a, b, metric, sign); ``table5_extra_val`` is Table 5 scored on
+# the extra set's val split (``--extra-val``).
+COMPARISONS = [("table5", *claim) for claim in TABLE5_CLAIMS] + [
     ("table4.pgd", "dort", "proposal", "NDS", +1),
     ("table4.pgd", "local_volume", "proposal", "NDS", +1),
     ("table4.pgd", "dort", "local_volume", "NDS", +1),
@@ -135,7 +144,7 @@ COMPARISONS = [
     ("test_time.pred", "pred", "current_only", "mATE_moving", -1),
     ("test_time.gt", "gt", "pred", "mATE_moving", -1),
     ("test_time.gt", "gt", "current_only", "mATE_moving", -1),
-]
+] + [("table5_extra_val", *claim) for claim in TABLE5_CLAIMS]
 
 
 class Stages:
@@ -183,9 +192,12 @@ def with_gt_annotations(cfg) -> None:
         pipeline.insert(1, dict(type="LoadAnnotations3D", classes=cfg.get("class_names")))
 
 
-def train_detector(stages: Stages, name: str, root, work: Path, iters: int) -> tuple:
-    """The frozen proposal detector ``name``: its config, checkpoint and evaluated row."""
-    det_cfg = demo.detector_config(root, work / name / "detector", iters, config=DETECTORS[name]["detector"])
+def train_detector(stages: Stages, name: str, root, work: Path, iters: int, extra_roots=()) -> tuple:
+    """The frozen proposal detector ``name``: its config, checkpoint and evaluated row. With
+    ``extra_roots`` it also trains on their training splits (``--detector-extra-scenes``), named apart."""
+    suffix = protocol_suffix(extra_roots)
+    det_cfg = demo.detector_config(root, work / name / f"detector{suffix}", iters, config=DETECTORS[name]["detector"],
+                                   extra_train_roots=extra_roots)
     ckpt = Path(det_cfg.work_dir) / "latest.pth"
 
     def train():
@@ -194,7 +206,7 @@ def train_detector(stages: Stages, name: str, root, work: Path, iters: int) -> t
         res = demo.evaluate_stage(det_cfg, ckpt, det_cfg.work_dir, progress=False)
         return dict(row_of(res), usable=demo.detector_is_usable(res["metrics"]))
 
-    row = stages.run(f"{name}_detector", dict(iters=iters, config=digest(det_cfg)), train)
+    row = stages.run(f"{name}_detector{suffix}", dict(iters=iters, config=digest(det_cfg)), train)
     if not row["usable"]:
         print(f"[paper_tables] WARNING: the {name} detector found nothing after {iters} iterations (no class "
               f"reaches AP {demo.MIN_DETECTOR_AP}): every row built on it is noise; use more --detector-iters",
@@ -202,12 +214,12 @@ def train_detector(stages: Stages, name: str, root, work: Path, iters: int) -> t
     return det_cfg, ckpt, row
 
 
-def continued_detector(stages: Stages, det_cfg, det_ckpt, work: Path, iters: int) -> tuple:
+def continued_detector(stages: Stages, det_cfg, det_ckpt, work: Path, iters: int, suffix: str = "") -> tuple:
     """Joint fine-tuning's control: the frozen detector trained alone ``iters`` more iterations (its
     own losses and augmented pipeline, DORT's optimiser and schedule), as long as the joint run
     trains it; its config, checkpoint and evaluated row."""
     cfg = copy.deepcopy(det_cfg)
-    cfg.work_dir, cfg.load_from = str(work / "bevdepth" / "detector_continued"), str(det_ckpt)
+    cfg.work_dir, cfg.load_from = str(work / "bevdepth" / f"detector_continued{suffix}"), str(det_ckpt)
     cfg.merge_from_dict(demo.schedule_options(iters, None))
     cfg.optim_wrapper = copy.deepcopy(demo.DORT_OPTIM_WRAPPER)
     cfg.param_scheduler = copy.deepcopy(demo.DORT_PARAM_SCHEDULER)
@@ -219,21 +231,23 @@ def continued_detector(stages: Stages, det_cfg, det_ckpt, work: Path, iters: int
         return row_of(demo.evaluate_stage(cfg, ckpt, cfg.work_dir, progress=False))
 
     spec = dict(iters=iters, detector=version_of(det_ckpt), config=digest(cfg))
-    return cfg, ckpt, stages.run("bevdepth_detector_continued", spec, train)
+    return cfg, ckpt, stages.run(f"bevdepth_detector_continued{suffix}", spec, train)
 
 
-def protocol_suffix(extra_roots=(), num_frames=None) -> str:
-    """What sets a DORT run's protocol apart from the paper's (DORT's extra training sets, its
-    frames), appended to the run's work dir and stage names ('' for the paper's protocol): a run
-    under another protocol never overwrites the checkpoints and results of the first."""
-    parts = [Path(root).name for root in extra_roots] + ([f"frames{num_frames}"] if num_frames else [])
+def protocol_suffix(extra_roots=(), num_frames=None, shared: bool = False) -> str:
+    """What sets a DORT run's protocol apart from the paper's (DORT's extra training sets, ``shared``
+    when the detector trained on them too, its frames), appended to the run's work dir and stage
+    names ('' for the paper's protocol): a run under another protocol never overwrites the
+    checkpoints and results of the first."""
+    parts = ([Path(root).name for root in extra_roots] + (["shared"] if shared else [])
+             + ([f"frames{num_frames}"] if num_frames else []))
     return "".join(f"_{part}" for part in parts)
 
 
 def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: int, work: Path, iters: int,
-                        extra_roots=(), num_frames=None):
+                        extra_roots=(), num_frames=None, shared: bool = False):
     motion, overrides = VARIANTS[(detector, variant)]
-    name = f"{variant}{protocol_suffix(extra_roots, num_frames)}_seed{seed}"
+    name = f"{variant}{protocol_suffix(extra_roots, num_frames, shared)}_seed{seed}"
     cfg = demo.dort_config(det_cfg, det_ckpt, motion, work / detector / name, iters,
                            config=DETECTORS[detector]["dort"], extra_train_roots=extra_roots, num_frames=num_frames)
     cfg.merge_from_dict(overrides)
@@ -243,16 +257,16 @@ def dort_variant_config(det_cfg, det_ckpt, detector: str, variant: str, seed: in
 
 
 def ablation_config(det_cfg, det_ckpt, name: str, seed: int, work: Path, iters: int, extra_roots=(),
-                    num_frames=None):
+                    num_frames=None, shared: bool = False):
     """The BEVDepth `pred` variant with one option of ``ABLATIONS`` changed."""
-    run_name = f"ablation_{name}{protocol_suffix(extra_roots, num_frames)}_seed{seed}"
+    run_name = f"ablation_{name}{protocol_suffix(extra_roots, num_frames, shared)}_seed{seed}"
     cfg = demo.dort_config(det_cfg, det_ckpt, "pred", work / "bevdepth" / run_name, iters,
                            config=DETECTORS["bevdepth"]["dort"], extra_train_roots=extra_roots, num_frames=num_frames)
     cfg.merge_from_dict(ABLATIONS[name])
     if not cfg.model.get("cache_detector_outputs", True):
         # Joint training: the detector learns again, from its own (augmented) pipeline and losses.
         for part in demo.dataset_parts(cfg.train_dataloader.dataset):
-            part["pipeline"] = copy.deepcopy(det_cfg.train_dataloader.dataset.pipeline)
+            part["pipeline"] = copy.deepcopy(demo.dataset_parts(det_cfg.train_dataloader.dataset)[0]["pipeline"])
         cfg.model.pop("cache_dir", None)
     return cfg
 
@@ -287,6 +301,13 @@ def evaluate_after_iterations(stages: Stages, cfg, ckpt, name: str, num_iters: i
     """The metrics of a trained DORT evaluated with ``num_iters`` refinement iterations."""
     return evaluate_with(stages, cfg, ckpt, f"{name}_iters{num_iters}", f"iters_{num_iters}",
                          {"model.num_iters": num_iters}, dict(num_iters=num_iters))
+
+
+def evaluate_on(stages: Stages, cfg, ckpt, name: str, root) -> dict:
+    """The metrics of a trained DORT on the val split of the dataset at ``root`` (``--extra-val``)."""
+    where = {"val_dataloader.dataset.root": str(root), "test_dataloader.dataset.root": str(root)}
+    return evaluate_with(stages, cfg, ckpt, f"{name}_val_{Path(root).name}", f"val_{Path(root).name}", where,
+                         dict(val_root=str(root)))
 
 
 def evaluate_test_time(stages: Stages, cfg, ckpt, name: str, test: str) -> dict:
@@ -356,7 +377,9 @@ def markdown(result: dict) -> str:
     lines += [f"Seeds {meta['seeds']}; detectors trained once for {meta['detector_iters']} iterations "
              f"(seed 0) and frozen; each DORT variant {meta['dort_iters']} iterations per seed"
              + (f", on the detectors' training scenes plus the training split of a "
-                f"{meta['dort_extra_scenes']}-scene set they never saw" if meta.get("dort_extra_scenes") else "")
+                f"{meta['dort_extra_scenes']}-scene set "
+                + ("the detectors trained on too" if meta.get("detector_extra_scenes") else "they never saw")
+                if meta.get("dort_extra_scenes") else "")
              + (f", refining from {meta['dort_frames']} frames (the current keyframe and "
                 f"{meta['dort_frames'] - 1} past ones)" if meta.get("dort_frames") else "")
              + "; "
@@ -367,11 +390,14 @@ def markdown(result: dict) -> str:
     cols = ("mAP", "mATE", "mAVE", "NDS", "AMOTA", "mATE_moving")
     head = "| row | " + " | ".join(cols) + " |"
     sep = "| --- |" + " --- |" * len(cols)
-    if "table5" in result:
-        lines += ["**Table 5 analog (object motion, BEVDepth-style proposals)**", "", head, sep]
-        for v, r in result["table5"].items():
-            lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
-        lines.append("")
+    for table, title in (("table5", "Table 5 analog (object motion, BEVDepth-style proposals)"),
+                         ("table5_extra_val", "Table 5 analog on the val split of the extra scenes (the same "
+                          "runs; scenes no detector or DORT trained on)")):
+        if table in result:
+            lines += [f"**{title}**", "", head, sep]
+            for v, r in result[table].items():
+                lines.append(f"| {v} | " + " | ".join(fmt(r[c]) for c in cols) + " |")
+            lines.append("")
     if "table4" in result:
         lines += ["**Table 4 analog (local volume)**", "", head, sep]
         for det, rows in result["table4"].items():
@@ -434,24 +460,32 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     if not bevdepth:
         print("[paper_tables] no BEVDepth detector: Table 5, Fig. 5, the test-time probe and the ablations are "
               "not measured", flush=True)
-    detectors = {name: train_detector(stages, name, root, work, args.detector_iters) for name in needed}
-    # DORT's own extra training scenes, which the detectors never see (another seed of the generator).
+    # DORT's own extra training scenes (another seed of the generator), which the detectors never see
+    # unless ``--detector-extra-scenes``.
     extra = [demo.ensure_dataset(work / f"extra_scenes_{args.dort_extra_scenes}", **dict(
         dataset_size, scenes=args.dort_extra_scenes, seed=EXTRA_SCENES_SEED))] if args.dort_extra_scenes else []
-    suffix = protocol_suffix(extra, args.dort_frames)   # in the names of every DORT run and evaluation
+    detector_extra = extra if args.detector_extra_scenes else []
+    detectors = {name: train_detector(stages, name, root, work, args.detector_iters, detector_extra)
+                 for name in needed}
+    # In the names of every DORT run and evaluation.
+    suffix = protocol_suffix(extra, args.dort_frames, shared=bool(detector_extra))
     rows, checkpoints = {}, {}
     for seed in args.seeds:
         for (det, variant) in (v for v in VARIANTS if v[0] in needed):
             det_cfg, det_ckpt, _ = detectors[det]
             cfg = dort_variant_config(det_cfg, det_ckpt, det, variant, seed, work, args.dort_iters, extra,
-                                      args.dort_frames)
+                                      args.dort_frames, bool(detector_extra))
             print(f"[paper_tables] {det} {variant} seed {seed}", flush=True)
             row, ckpt = train_and_evaluate(stages, cfg, det, variant + suffix, seed, args.dort_iters)
             rows.setdefault((det, variant), []).append(row)
             checkpoints[(det, variant, seed)] = (cfg, ckpt)
     tables = {}
     if bevdepth:
-        tables["table5"] = {v: per_seed(rows[("bevdepth", v)]) for v in ("static", "pred", "gt", "single_frame")}
+        tables["table5"] = {v: per_seed(rows[("bevdepth", v)]) for v in TABLE5_VARIANTS}
+    if bevdepth and args.extra_val:   # the same runs on the extra set's val split, unseen in training
+        tables["table5_extra_val"] = {v: per_seed([
+            evaluate_on(stages, *checkpoints[("bevdepth", v, seed)], f"bevdepth_{v}{suffix}_seed{seed}", extra[0])
+            for seed in args.seeds]) for v in TABLE5_VARIANTS}
     if "table4" in args.tables:
         tables["table4"] = {}
         if "pgd" in needed:
@@ -482,6 +516,7 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
     result = dict(tables, **(dict(fig5=fig5) if fig5 else {}), comparisons=comparisons(tables),
                   meta=dict(seeds=list(args.seeds), detector_iters=args.detector_iters, dort_iters=args.dort_iters,
                             detectors=needed, dort_extra_scenes=args.dort_extra_scenes, dort_frames=args.dort_frames,
+                            detector_extra_scenes=bool(detector_extra), extra_val=bool(args.extra_val),
                             wall_minutes=(time.time() - start) / 60, commit=commit_id(),
                             stage_minutes=stages.seconds / 60, untimed_stages=stages.untimed,
                             detectors_usable={d: bool(v[2]["usable"]) for d, v in detectors.items()},
@@ -494,13 +529,15 @@ def run(args, root, work: Path, out: Path, dataset_size: dict) -> dict:
             runs = []
             for seed in args.seeds[:ABLATION_SEEDS.get(name)]:
                 print(f"[paper_tables] ablation {name} seed {seed}", flush=True)
-                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters, extra, args.dort_frames)
+                cfg = ablation_config(det_cfg, det_ckpt, name, seed, work, args.dort_iters, extra, args.dort_frames,
+                                      bool(detector_extra))
                 runs.append(train_and_evaluate(stages, cfg, "bevdepth", f"ablation_{name}{suffix}", seed,
                                                args.dort_iters)[0])
             ablations[name] = per_seed(runs)
         if "joint" in args.ablations:
             # The control: DORT `pred`, frozen, around the detector trained alone as long as joint trains it.
-            cont_cfg, cont_ckpt, cont_row = continued_detector(stages, det_cfg, det_ckpt, work, args.dort_iters)
+            cont_cfg, cont_ckpt, cont_row = continued_detector(stages, det_cfg, det_ckpt, work, args.dort_iters,
+                                                               protocol_suffix(detector_extra))
             seed = args.seeds[0]
             print(f"[paper_tables] ablation joint_control seed {seed}", flush=True)
             cfg = demo.dort_config(cont_cfg, cont_ckpt, "pred", work / "bevdepth" / f"joint_control{suffix}_seed{seed}",
@@ -546,6 +583,12 @@ def main(argv=None) -> int:
     parser.add_argument("--dort-extra-scenes", type=int, default=0,
                         help="DORT also trains on the training split (0.8 N scenes) of an N-scene synthetic set "
                              "the detectors never saw (0: on their training scenes only)")
+    parser.add_argument("--detector-extra-scenes", action="store_true",
+                        help="the proposal detectors train on the extra scenes' training split too (needs "
+                             "--dort-extra-scenes; detector and runs named apart)")
+    parser.add_argument("--extra-val", action="store_true",
+                        help="also score Table 5 on the extra scenes' val split, which nothing trains on (needs "
+                             "--dort-extra-scenes)")
     parser.add_argument("--dort-frames", type=int, default=None,
                         help="frames DORT refines from, the current one first (default: its config's, 2); "
                              "the BEVDepth detector lifts those beyond its own 2 for it")
@@ -563,12 +606,15 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if "bevdepth" not in args.detectors and "table4" not in args.tables:
         parser.error("--detectors pgd measures Table 4's PGD rows only: add table4 to --tables")
+    if (args.detector_extra_scenes or args.extra_val) and not args.dort_extra_scenes and not args.smoke:
+        parser.error("--detector-extra-scenes and --extra-val use the extra scenes: give --dort-extra-scenes N")
     if len(args.seeds) < 3 and not args.smoke:
         print(f"paper_tables: warning: {len(args.seeds)} seed(s); a comparison needs at least 3 to be judged",
               file=sys.stderr)
     if args.smoke:
         args.seeds, args.detector_iters, args.dort_iters, args.fig5_iters = [0], 2, 2, [0, 1]
         args.dort_extra_scenes, args.dort_frames = 2, 3  # the extra-scenes and longer-history paths run too
+        args.detector_extra_scenes = args.extra_val = True
         with tempfile.TemporaryDirectory() as tmp:
             run(args, Path(tmp) / "data", Path(tmp) / "work", Path(tmp) / "out",
                 dict(scenes=2, samples_per_scene=3))

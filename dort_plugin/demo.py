@@ -83,15 +83,24 @@ def _set_root(cfg: Config, root) -> None:
 
 
 def detector_config(root, work_dir, iters: int | None = DETECTOR_ITERS, minutes: float | None = None,
-                    config=DETECTOR_CONFIG) -> Config:
+                    config=DETECTOR_CONFIG, extra_train_roots=()) -> Config:
     """A proposal detector config (default: the demo's) on ``root``, trained ``iters`` iterations
-    (or ``minutes``)."""
+    (or ``minutes``), on the training splits of ``extra_train_roots`` too (see :func:`with_extra_scenes`)."""
     cfg = Config.fromfile(str(config))
     _set_root(cfg, root)
+    if extra_train_roots:
+        cfg.train_dataloader.dataset = with_extra_scenes(cfg.train_dataloader.dataset, extra_train_roots)
     cfg.work_dir = str(work_dir)
     cfg.merge_from_dict(schedule_options(iters, minutes))
     _eta_hook(cfg, "detector")
     return cfg
+
+
+def with_extra_scenes(dataset_cfg, roots) -> dict:
+    """A training set that reads ``dataset_cfg`` and then the same split, pipeline and options of
+    each dataset at ``roots`` (a ``ConcatDataset``)."""
+    own = dataset_cfg.to_dict() if hasattr(dataset_cfg, "to_dict") else copy.deepcopy(dict(dataset_cfg))
+    return dict(type="ConcatDataset", datasets=[own] + [dict(copy.deepcopy(own), root=str(root)) for root in roots])
 
 
 def detector_cache_dir(det_checkpoint, frames: int | None = None) -> Path:
@@ -125,14 +134,15 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
 
     ``extra_train_roots``: more datasets (roots in the same layout, e.g. synthetic sets made with
     other seeds) whose training splits DORT trains on too, after the detector's own
-    (a ``ConcatDataset``). The detector never saw them, so their proposals carry the errors it
-    makes on new scenes, and the refinement has more than the detector's few scenes to learn from.
+    (a ``ConcatDataset``). Unless the detector trained on them too (``detector_config``'s
+    ``extra_train_roots``), it never saw them, so their proposals carry the errors it makes on new
+    scenes; either way the refinement has more than the detector's few scenes to learn from.
 
     ``num_frames``: the frames DORT refines from (None: the config's). More than the detector's
     own: the datasets load them, the detector lifts the others too, and they are cached apart.
     """
     cfg = Config.fromfile(str(config))
-    _set_root(cfg, det_cfg.train_dataloader.dataset.root)
+    _set_root(cfg, dataset_parts(det_cfg.train_dataloader.dataset)[0]["root"])  # the detector's own scenes
     cfg.merge_from_dict({"model.proposal_checkpoint": str(det_checkpoint), "model.roi_extractor.motion": motion})
     longer = num_frames is not None and num_frames > det_cfg.model.get("num_frames", 1)
     if num_frames is not None:
@@ -149,9 +159,7 @@ def dort_config(det_cfg: Config, det_checkpoint, motion: str, work_dir, iters: i
         cfg.train_dataloader.dataset.pipeline = train_pipeline
         cfg.train_dataloader.sampler = dict(type="DefaultSampler", shuffle=True)
     if extra_train_roots:
-        own = cfg.train_dataloader.dataset.to_dict()
-        cfg.train_dataloader.dataset = dict(type="ConcatDataset", datasets=[own] + [
-            dict(copy.deepcopy(own), root=str(root)) for root in extra_train_roots])
+        cfg.train_dataloader.dataset = with_extra_scenes(cfg.train_dataloader.dataset, extra_train_roots)
     if cfg.model.get("cache_detector_outputs") and _cache_is_complete(cfg, det_checkpoint):
         for part in dataset_parts(cfg.train_dataloader.dataset):
             part["pipeline"] = [dict(p, with_images=False) if p["type"] == "LoadMultiViewImages" else p

@@ -24,6 +24,10 @@ def pt():
 MOVING = {"static": 0.80, "pred": 0.75, "gt": 0.70, "single_frame": 0.78, "local_volume": 0.9, "dort": 0.85}
 
 
+def _moving(variant: str, seed: int) -> float:
+    return MOVING[variant] + (0.01 * seed if variant == "gt" else 0.0)
+
+
 def _row(moving: float) -> dict:
     return dict(mAP=0.3, mATE=0.5, mAVE=1.0, NDS=0.3, AMOTA=0.1, AMOTP=1.5, recall=0.4, mATE_moving=moving)
 
@@ -31,13 +35,15 @@ def _row(moving: float) -> dict:
 @pytest.fixture
 def fake_stages(pt, monkeypatch, tmp_path):
     trained = {"detectors": [], "variants": [], "extra_roots": set(), "datasets": [], "frames": set(),
-               "stages": []}
+               "stages": [], "evaluations": []}
 
-    def train_detector(stages, name, root, work, iters):
+    def train_detector(stages, name, root, work, iters, extra_roots=()):
         trained["detectors"].append(name)
+        trained["detector_extra_roots"] = tuple(extra_roots)
         return f"{name}_cfg", f"{name}.pth", dict(_row(1.0), usable=True)
 
-    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters, extra_roots=(), num_frames=None):
+    def dort_variant_config(det_cfg, det_ckpt, detector, variant, seed, work, iters, extra_roots=(), num_frames=None,
+                            shared=False):
         trained["extra_roots"].add(tuple(extra_roots))
         trained["frames"].add(num_frames)
         return (detector, variant, seed)
@@ -46,10 +52,13 @@ def fake_stages(pt, monkeypatch, tmp_path):
         trained["stages"].append(f"{detector}_{variant}_seed{seed}")
         variant = next(v for v in MOVING if variant.startswith(v))   # less the protocol's suffix
         trained["variants"].append((detector, variant, seed))
-        moving = MOVING[variant] + (0.01 * seed if variant == "gt" else 0.0)
-        return _row(moving), f"{detector}_{variant}_{seed}.pth"
+        return _row(_moving(variant, seed)), f"{detector}_{variant}_{seed}.pth"
 
     def evaluate_with(stages, cfg, ckpt, stage, out_name, overrides, spec):
+        trained["evaluations"].append((stage, overrides))
+        if "val_dataloader.dataset.root" in overrides:   # another val split: the run's own row, shifted
+            _, variant, seed = cfg
+            return _row(_moving(variant, seed) + 0.1)
         return _row(0.6)
 
     for name, fn in dict(train_detector=train_detector, dort_variant_config=dort_variant_config,
@@ -60,11 +69,12 @@ def fake_stages(pt, monkeypatch, tmp_path):
     return trained
 
 
-def _run(pt, tmp_path, *options, extra_scenes=0, frames=None, detectors=None, ablations=()):
+def _run(pt, tmp_path, *options, extra_scenes=0, frames=None, detectors=None, ablations=(), detector_extra=False,
+         extra_val=False):
     args = pt.argparse.Namespace(seeds=[0, 1, 2], detector_iters=10, dort_iters=5, fig5_iters=[0, 1],
                                  ablations=list(ablations), machine="test", tables=list(options) or list(pt.TABLES),
                                  detectors=detectors or list(pt.DETECTORS), dort_extra_scenes=extra_scenes,
-                                 dort_frames=frames)
+                                 dort_frames=frames, detector_extra_scenes=detector_extra, extra_val=extra_val)
     return pt.run(args, tmp_path / "data", tmp_path / "work", tmp_path / "out", {})
 
 
@@ -198,3 +208,61 @@ def test_a_stage_trained_on_other_scenes_is_stale(pt):
         part, dict(part, root="work/extra_scenes_10")]))))
     assert pt.digest(own) == pt.digest(images_dropped)  # the pipeline is left out
     assert len({pt.digest(own), pt.digest(more), pt.digest(other)}) == 3
+
+
+def test_detectors_on_the_extra_scenes_name_their_runs_apart(pt, fake_stages, tmp_path):
+    """--detector-extra-scenes: the detectors get the extra set, and every DORT run around them is
+    named apart from the runs around the detectors that never saw it."""
+    result = _run(pt, tmp_path, "table5", extra_scenes=5, detector_extra=True)
+    extra = tmp_path / "work" / "extra_scenes_5"
+    assert fake_stages["detector_extra_roots"] == (extra,) and fake_stages["extra_roots"] == {(extra,)}
+    assert "bevdepth_pred_extra_scenes_5_shared_seed0" in fake_stages["stages"]
+    assert not any(name.endswith("extra_scenes_5_seed0") for name in fake_stages["stages"])
+    assert result["meta"]["detector_extra_scenes"] is True
+    assert "set the detectors trained on too" in pt.markdown(result)
+    fake_stages["stages"].clear()
+    _run(pt, tmp_path, "table5", extra_scenes=5)
+    assert fake_stages["detector_extra_roots"] == () and "bevdepth_pred_extra_scenes_5_seed0" in fake_stages["stages"]
+
+
+def test_extra_val_scores_table5_on_the_extra_scenes_val_split(pt, fake_stages, tmp_path):
+    result = _run(pt, tmp_path, "table5", extra_scenes=5, extra_val=True)
+    extra = tmp_path / "work" / "extra_scenes_5"
+    moved = [(stage, o) for stage, o in fake_stages["evaluations"] if "val_dataloader.dataset.root" in o]
+    assert len(moved) == 4 * 3   # every Table 5 variant, every seed
+    assert all(o == {"val_dataloader.dataset.root": str(extra), "test_dataloader.dataset.root": str(extra)}
+               for _, o in moved)
+    assert "bevdepth_gt_extra_scenes_5_seed2_val_extra_scenes_5" in [stage for stage, _ in moved]
+    assert result["table5_extra_val"]["gt"]["mATE_moving"] == pytest.approx([0.80, 0.81, 0.82])
+    extra_val = {(c["a"], c["b"], c["metric"]): c for c in result["comparisons"] if c["table"] == "table5_extra_val"}
+    gap = extra_val[("gt", "pred", "mATE_moving")]
+    assert gap["mean"] == pytest.approx(-0.04) and gap["holds_2se"]   # 0.80-0.85, 0.81-0.85, 0.82-0.85
+    assert "val split of the extra scenes" in pt.markdown(result)
+    assert "table5_extra_val" not in _run(pt, tmp_path, "table5", extra_scenes=5)
+
+
+@pytest.mark.parametrize("flag", ["--detector-extra-scenes", "--extra-val"])
+def test_extra_scene_options_need_the_extra_scenes(pt, flag, capsys):
+    with pytest.raises(SystemExit):
+        pt.main(["--tables", "table5", flag])
+    assert "give --dort-extra-scenes N" in capsys.readouterr().err
+
+
+def test_a_detector_on_extra_scenes_keeps_dort_on_its_own_root(pt, tmp_path):
+    """The real config builders: the detector reads its scenes then the extra ones; DORT around it
+    takes its root from the detector's own scenes."""
+    from dort_plugin import demo
+
+    root, extra = tmp_path / "data", tmp_path / "work" / "extra_scenes_30"
+    det_cfg = demo.detector_config(root, tmp_path / "detector", iters=1, extra_train_roots=[extra])
+    parts = demo.dataset_parts(det_cfg.train_dataloader.dataset)
+    assert [p["root"] for p in parts] == [str(root), str(extra)] and parts[0]["pipeline"] == parts[1]["pipeline"]
+    ckpt = tmp_path / "detector" / "latest.pth"
+    cfg = pt.dort_variant_config(det_cfg, ckpt, "bevdepth", "pred", 0, tmp_path, 5, [extra], shared=True)
+    assert Path(cfg.work_dir) == tmp_path / "bevdepth" / "pred_extra_scenes_30_shared_seed0"
+    ablation = pt.ablation_config(det_cfg, ckpt, "exact_cells", 0, tmp_path, 5, [extra], shared=True)
+    assert Path(ablation.work_dir).name == "ablation_exact_cells_extra_scenes_30_shared_seed0"
+    assert [p["root"] for p in demo.dataset_parts(cfg.train_dataloader.dataset)] == [str(root), str(extra)]
+    assert cfg.val_dataloader.dataset.root == str(root)
+    plain = demo.detector_config(root, tmp_path / "detector", iters=1)
+    assert pt.digest(det_cfg) != pt.digest(plain)
