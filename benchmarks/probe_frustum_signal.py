@@ -55,24 +55,26 @@ from dort_plugin import demo
 from dort_plugin.engine.runner import Runner, move_to_device
 
 
-def split_loader_config(cfg, split: str) -> dict:
-    """``cfg``'s training loader (its pipeline loads the annotations) reading ``split`` in order.
+def split_loader_config(cfg, split: str, root=None) -> dict:
+    """``cfg``'s training loader (its pipeline loads the annotations) reading ``split`` in order,
+    from the dataset at ``root`` if given (e.g. an extra set's val split, unseen in training).
 
     DORT trained on extra scenes reads a ``ConcatDataset``: its first part is the detector's own
-    dataset, whose root holds the split asked for (the extra sets' val scenes are never evaluated).
-    A training pipeline that skips the images (its detector cache was complete) loads them again:
-    the probed split is not in the cache."""
+    dataset, whose root holds the split asked for by default. A training pipeline that skips the
+    images (its detector cache was complete) loads them again: the probed split is not in the cache."""
     dl = copy.deepcopy(cfg.train_dataloader)
     dl["dataset"] = demo.dataset_parts(dl["dataset"])[0]
     dl["dataset"]["split"] = split
+    if root is not None:
+        dl["dataset"]["root"] = str(root)
     dl["dataset"]["pipeline"] = [{k: v for k, v in step.items() if k != "with_images"}
                                  for step in dl["dataset"]["pipeline"]]
     dl["sampler"] = dict(type="DefaultSampler", shuffle=False)
     return dl
 
 
-def batches(runner, cfg, split: str, limit: int):
-    for i, batch in enumerate(runner.build_dataloader(split_loader_config(cfg, split), train=False)):
+def batches(runner, cfg, split: str, limit: int, root=None):
+    for i, batch in enumerate(runner.build_dataloader(split_loader_config(cfg, split, root), train=False)):
         if i >= limit:
             return
         yield move_to_device(batch, runner.device)

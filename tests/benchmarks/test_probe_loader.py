@@ -54,3 +54,21 @@ def test_val_loader_reads_the_detectors_own_val_split(probe, roots, extra_scenes
     # The config itself is left as it was.
     assert (cfg.train_dataloader.dataset.type == "ConcatDataset") == extra_scenes
     assert demo.dataset_parts(cfg.train_dataloader.dataset)[0]["pipeline"][0]["with_images"] is False
+
+
+def test_val_loader_reads_another_roots_split(probe, roots):
+    """``root``: the extra set's val split, which neither the detector nor DORT trained on
+    (``refinement_error.py --root``)."""
+    tmp, own, extra = roots
+    det_cfg = demo.detector_config(own, tmp / "detector", 1)
+    cfg = demo.dort_config(det_cfg, tmp / "detector" / "untrained.pth", "pred", tmp / "dort", 1,
+                           extra_train_roots=[extra])
+    dl = probe.split_loader_config(cfg, "val", root=extra)
+    dataset_cfg = {k: v for k, v in dl["dataset"].items() if k != "type"}
+    assert Path(dataset_cfg["root"]) == Path(extra) and dataset_cfg["split"] == "val"
+    got = [info["token"] for info in NuScenesDataset(**dataset_cfg).infos]
+    want = [info["token"] for info in load_split_infos(extra, "v1.0-trainval", "val")]
+    own_tokens = {info["token"] for info in load_split_infos(own, "v1.0-trainval", "val")}
+    assert got == want and got and not own_tokens & set(got)
+    # The config's own dataset is left as it was.
+    assert Path(demo.dataset_parts(cfg.train_dataloader.dataset)[0]["root"]) == Path(own)
