@@ -318,3 +318,41 @@ def test_coarse_grid_and_coarse_iters_go_together():
         MODELS.build(dort_cfg(coarse_grid=dict(xy_range=(-4.0, 4.0), cell_size=2.0), refine_head=head))
     with pytest.raises(ValueError, match="coarse_grid and refine_head.coarse_iters"):
         MODELS.build(dort_cfg(refine_head=dict(head, coarse_iters=1)))
+
+
+def test_train_motion_gt_trains_as_gt_and_evaluates_as_its_extractor():
+    """Teacher forcing (``train_motion='gt'`` with ``motion='pred'``): the training warp is the
+    ground truth's, so loss and gradients equal a ``motion='gt'`` model's with the same weights
+    and differ from a plain ``pred`` model's; evaluation warps by the predicted velocity."""
+    torch.manual_seed(0)
+    # Proposals whose velocity is off, so that the predicted warp is not the true one.
+    noisy = dict(type="NoisyGTProposals", center_std=0.5, velocity_std=1.0, drop_rate=0.0, false_rate=0.0, seed=0)
+    forced = MODELS.build(dort_cfg(source="noisy_gt", train_motion="gt", noisy_gt=noisy))
+    gt = MODELS.build(dort_cfg(source="noisy_gt", motion="gt", noisy_gt=noisy))
+    pred = MODELS.build(dort_cfg(source="noisy_gt", noisy_gt=noisy))
+    # The head starts at zero residuals whatever it reads: make it read its volumes.
+    torch.nn.init.normal_(forced.refine_head.net.out.weight, std=0.1)
+    state = copy.deepcopy(forced.state_dict())
+    gt.load_state_dict(state)
+    pred.load_state_dict(state)
+    batch = tiny_batch(2)
+    assert batch["gt_boxes"][0][:, 7:9].abs().sum() > 0   # moving ground truth: the warps differ
+    losses = {}
+    for name, model in (("forced", forced), ("gt", gt), ("pred", pred)):
+        loss = model.loss(copy.deepcopy(batch))["loss_refine"]
+        loss.backward()
+        losses[name] = (loss.detach(), model.refine_head.net.out.weight.grad.clone())
+    assert losses["forced"][0] > 0
+    assert torch.equal(losses["forced"][0], losses["gt"][0]) and torch.equal(losses["forced"][1], losses["gt"][1])
+    assert not torch.equal(losses["forced"][0], losses["pred"][0])
+    for model in (forced, pred):   # the training steps moved the batch norms' statistics apart
+        model.load_state_dict(state)
+        model.eval()
+    with torch.no_grad():
+        got, want = forced.predict(copy.deepcopy(batch)), pred.predict(copy.deepcopy(batch))
+    assert torch.equal(got[0]["boxes"], want[0]["boxes"])
+
+
+def test_train_motion_must_be_a_motion():
+    with pytest.raises(ValueError, match="train_motion must be None or one of"):
+        MODELS.build(dort_cfg(train_motion="teacher"))

@@ -160,6 +160,34 @@ def test_past_volume_follows_object_and_ego_motion(motion, device):
         assert past.argmax() == current.argmax() == 12
 
 
+@pytest.mark.parametrize("min_speed, lined_up", [(3.0, True), (5.0, False)])
+def test_min_speed_warps_slower_predicted_motion_as_static(min_speed, lined_up, device):
+    # The setting above (the object at 4 m/s, the ego 3 m): a predicted 4 m/s under ``min_speed``
+    # samples the past frame as the static warp does (the peak 2 m behind), over it as ``pred``.
+    ref2cur = torch.eye(4).expand(1, 2, 4, 4).clone()
+    ref2cur[0, 1, 0, 3] = -3.0
+    depth, context = empty_frustum(2, device)
+    plant(depth, context, 0, 12, 7, 19.5)
+    plant(depth, context, 1, 12, 7, 20.5)
+    ex = LocalVolumeRoIExtractor(xy_range=(-2.5, 2.5), z_range=(-0.5, 0.5), cell_size=1.0,
+                                 min_speed=min_speed).to(device)
+    frustum, batch = dict(depth=depth, context=context), make_batch(2, ref2cur, device=device)
+    box = box_at(19.5, 0.0, 1.5, vx=4.0, device=device)
+    past = ex(box, torch.tensor([0], device=device), frustum, batch, DBINS, STRIDE)[0][0, 1, 1, 0]
+    assert past[2, 2].item() == pytest.approx(1.0 if lined_up else 0.0, abs=1e-5)
+    assert past[2, 0].item() == pytest.approx(0.0 if lined_up else 1.0, abs=1e-5)
+    # A call's ``motion`` replaces the extractor's own (``DORT.train_motion``).
+    static = ex(box, torch.tensor([0], device=device), frustum, batch, DBINS, STRIDE, motion="static")[0]
+    assert static[0, 1, 1, 0, 2, 0].item() == pytest.approx(1.0, abs=1e-5)
+
+
+def test_min_speed_and_motion_are_checked():
+    with pytest.raises(ValueError, match="min_speed must be >= 0"):
+        LocalVolumeRoIExtractor(min_speed=-1.0)
+    with pytest.raises(ValueError, match="motion must be one of"):
+        LocalVolumeRoIExtractor()._velocity(box_at(0.0, 0.0, 0.0), None, "teacher")
+
+
 def test_yaw_aligned_grid_rotates_offsets(device):
     ex = LocalVolumeRoIExtractor(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0, axes="yaw").to(device)
     box = box_at(10.0, 5.0, 1.0, device=device)

@@ -32,6 +32,7 @@ import contextlib
 import torch
 
 from dort_plugin.models.base_detector import BaseDetector
+from dort_plugin.models.roi_extractors.local_volume import MOTIONS
 from dort_plugin.registry import MODELS, TASK_UTILS
 from dort_plugin.utils.checkpoint_io import load_checkpoint
 
@@ -79,6 +80,11 @@ class DORT(BaseDetector):
             ``dict(xy_range=(-10.0, 10.0), cell_size=1.6)``) that make the coarse RoI extractor of the
             head's first ``refine_head.coarse_iters`` iterations (its motion and axes are the
             extractor's); both must be given together.
+        train_motion: None (the paper: training warps the past frames as evaluation does) or
+            the object motion of the training warp alone (``'pred' | 'static' | 'gt'``). ``'gt'``
+            with ``roi_extractor.motion='pred'`` is teacher forcing: the matched training proposals'
+            past frames are warped by their true velocity, so the net learns from aligned volumes,
+            and evaluation warps by the velocity it predicts.
     """
 
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
@@ -90,8 +96,11 @@ class DORT(BaseDetector):
                  proposal_jitter: dict | None = None,
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
                  cache_detector_outputs: bool = False, cache_dir: str | None = None,
-                 coarse_grid: dict | None = None):
+                 coarse_grid: dict | None = None, train_motion: str | None = None):
         super().__init__()
+        if train_motion is not None and train_motion not in MOTIONS:
+            raise ValueError(f"DORT: train_motion must be None or one of {MOTIONS}, got {train_motion!r}")
+        self.train_motion = train_motion
         if proposal_source not in PROPOSAL_SOURCES:
             raise ValueError(f"DORT: proposal_source must be one of {PROPOSAL_SOURCES}, got {proposal_source!r}")
         if proposal_source != "detector" and noisy_gt is None:
@@ -286,13 +295,14 @@ class DORT(BaseDetector):
                 dict(batch, **{k: batch[k][:, :n] for k in per_frame if k in batch}))
 
     def refine(self, boxes: torch.Tensor, batch_idx: torch.Tensor, feats: dict, batch: dict,
-               gt_velocity: torch.Tensor | None = None) -> tuple:
+               gt_velocity: torch.Tensor | None = None, motion: str | None = None) -> tuple:
         """``num_iters`` refinements of flat boxes (R, 9) in the feature frame.
 
         Args:
             boxes, batch_idx: from :meth:`select_proposals`.
             feats: with ``dort_frustum`` (:meth:`extract_feat`).
             gt_velocity: (R, 2) for the RoI extractor's ``motion='gt'``.
+            motion: the object motion of the warp, None: the RoI extractor's own.
 
         Returns:
             the final boxes (R, 9) and the head's per-iteration dicts
@@ -304,7 +314,7 @@ class DORT(BaseDetector):
             if roi_extractor is None:
                 return None
             return lambda b: roi_extractor(b, batch_idx, frustum, batch, fr["depth_bins"], fr["stride"],
-                                           gt_velocity=gt_velocity)[0]
+                                           gt_velocity=gt_velocity, motion=motion)[0]
         # A volume turned to its camera (or heading) predicts residuals in its own axes.
         axes_of = None if self.roi_extractor.axes == "ego" else \
             (lambda b: self.roi_extractor.grid_yaw(b, batch["cam2ref"][batch_idx, 0]))  # noqa: E731
@@ -326,8 +336,9 @@ class DORT(BaseDetector):
             matched = matched[matched]
             if self.proposal_jitter is not None:
                 boxes = self.proposal_jitter(boxes)
-        gt_velocity = targets[:, 7:9] if self.roi_extractor.motion == "gt" else None
-        _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
+        motion = self.train_motion or self.roi_extractor.motion
+        gt_velocity = targets[:, 7:9] if motion == "gt" else None
+        _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity, motion)
         losses = self.refine_head.loss(iterations, targets, matched)
         losses["num_matched"] = num_matched
         fr = feats["dort_frustum"]

@@ -79,15 +79,20 @@ class LocalVolumeRoIExtractor(nn.Module):
             the paper's are the camera's).
         cells: ``'fit' | 'exact'``, how the ranges are split into cells (module docstring).
         motion: ``'pred' | 'static' | 'gt'``, see the module docstring.
+        min_speed: with ``motion='pred'``, a predicted speed below this (m/s) warps as static:
+            a parked object's predicted velocity is noise, and the static warp is exact for it
+            (0: every predicted velocity warps; not in the paper).
     """
 
     def __init__(self, xy_range=(-5.0, 5.0), z_range=(-2.0, 4.0), cell_size=0.8, axes="ego",
-                 cells="fit", motion="pred"):
+                 cells="fit", motion="pred", min_speed: float = 0.0):
         super().__init__()
         for name, value, allowed in (("motion", motion, MOTIONS), ("axes", axes, AXES), ("cells", cells, CELLS)):
             if value not in allowed:
                 raise ValueError(f"LocalVolumeRoIExtractor: {name} must be one of {allowed}, got {value!r}")
-        self.motion, self.axes = motion, axes
+        if not float(min_speed) >= 0.0:
+            raise ValueError(f"LocalVolumeRoIExtractor: min_speed must be >= 0 (m/s), got {min_speed!r}")
+        self.motion, self.axes, self.min_speed = motion, axes, float(min_speed)
         xs = _axis_centres(*xy_range, cell_size, cells)
         zs = _axis_centres(*z_range, cell_size, cells)
         gz, gy, gx = torch.meshgrid(zs, xs, xs, indexing="ij")
@@ -122,7 +127,7 @@ class LocalVolumeRoIExtractor(nn.Module):
         return boxes[:, None, :3] + offsets
 
     def forward(self, boxes: torch.Tensor, batch_idx: torch.Tensor, frustum: dict, batch: dict,
-                depth_bins, stride: int, gt_velocity: torch.Tensor | None = None):
+                depth_bins, stride: int, gt_velocity: torch.Tensor | None = None, motion: str | None = None):
         """Local volumes of every box in every frame.
 
         Args:
@@ -134,6 +139,7 @@ class LocalVolumeRoIExtractor(nn.Module):
             depth_bins: ``(dmin, dmax, step)`` of the frustum.
             stride: feature stride of the frustum w.r.t. the network's input image.
             gt_velocity: (R, 2) ground-truth velocities, required when ``motion='gt'``.
+            motion: this call's object motion instead of the extractor's own (``DORT.train_motion``).
 
         Returns:
             volumes: (R, T, C, Z, Y, X) features.
@@ -146,7 +152,7 @@ class LocalVolumeRoIExtractor(nn.Module):
         if R == 0:
             return context.new_zeros(0, T, C, *self.grid_shape), torch.zeros(
                 0, T, *self.grid_shape, dtype=torch.bool, device=context.device)
-        velocity = self._velocity(boxes, gt_velocity)
+        velocity = self._velocity(boxes, gt_velocity, motion or self.motion)
         points = self.grid_points(boxes, batch["cam2ref"][batch_idx, 0])            # (R, P, 3)
         dt = batch["time_offsets"].to(boxes)[batch_idx]                            # (R, T)
         # Constant velocity: the object sat at p - v * Δt in the current reference frame.
@@ -177,11 +183,17 @@ class LocalVolumeRoIExtractor(nn.Module):
         valid = (count > 0).reshape(R, T, *self.grid_shape)
         return volume, valid
 
-    def _velocity(self, boxes, gt_velocity):
-        if self.motion == "static":
+    def _velocity(self, boxes, gt_velocity, motion: str):
+        if motion not in MOTIONS:
+            raise ValueError(f"LocalVolumeRoIExtractor: motion must be one of {MOTIONS}, got {motion!r}")
+        if motion == "static":
             return boxes.new_zeros(boxes.shape[0], 2)
-        if self.motion == "gt":
+        if motion == "gt":
             if gt_velocity is None:
                 raise ValueError("LocalVolumeRoIExtractor(motion='gt') needs gt_velocity (R, 2)")
             return torch.nan_to_num(gt_velocity.to(boxes))
-        return boxes[:, 7:9]
+        velocity = boxes[:, 7:9]
+        if self.min_speed > 0:
+            velocity = torch.where(velocity.norm(dim=1, keepdim=True) < self.min_speed,
+                                   torch.zeros_like(velocity), velocity)
+        return velocity
