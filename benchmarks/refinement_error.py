@@ -58,8 +58,7 @@ def refinement_errors(model, batch, min_speed: float = 0.0) -> tuple:
     has_vel = matched & torch.isfinite(targets[:, 7:9]).all(1)
     centre = torch.stack([(s[matched, :2] - targets[matched, :2]).norm(dim=1) for s in steps], 1)
     velocity = torch.stack([(s[has_vel, 7:9] - targets[has_vel, 7:9]).norm(dim=1) for s in steps], 1)
-    centre_moving = torch.stack([(s[has_vel, :2] - targets[has_vel, :2]).norm(dim=1) for s in steps], 1)
-    return centre, velocity, torch.stack([boxes[has_vel, 7:9], targets[has_vel, 7:9]], 1), centre_moving
+    return centre, velocity, torch.stack([boxes[has_vel, 7:9], targets[has_vel, 7:9]], 1), centre[has_vel[matched]]
 
 
 def by_speed(velocity: torch.Tensor, pairs: torch.Tensor, centre: torch.Tensor | None = None) -> list:
