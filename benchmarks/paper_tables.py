@@ -19,7 +19,9 @@ seed, one evaluation) leaves its result in ``--work-dir``, and a rerun skips it.
      boxes or DORT's refined boxes and velocities.
    * Motion at test time (a probe the paper does not have): the ``pred`` and ``gt`` models
      evaluated with another object motion, and with their current frame only, which shows whether
-     a model reads its past frame at all and whether a better warp of it would help.
+     a model reads its past frame at all and whether a better warp of it would help; and the
+     ``static``, ``pred`` and ``gt`` models with the box-only Kalman update between iterations
+     (``kalman_box``, ``RecurrentRefineHead.update``), against the paper's on the same weights.
 3. Where ours differs from the paper (docs/paper_vs_ours.md), each option of ``ABLATIONS`` is
    trained like ``pred`` with the same seeds and compared with it: the camera-aligned grid, cells of
    exactly 0.8 m, a 3D RefineNet block, a larger class-aware assignment radius, and joint
@@ -112,9 +114,14 @@ ABLATION_METRICS = (("mATE_moving", -1), ("mATE", -1), ("NDS", +1))
 TEST_TIME = {"static": {"model.roi_extractor.motion": "static"},
              "pred": {"model.roi_extractor.motion": "pred"},
              "gt": {"model.roi_extractor.motion": "gt"},
-             "current_only": {"model.num_frames": 1}}
+             "current_only": {"model.num_frames": 1},
+             # Lever 8: the box moved by the Kalman gain of its own and the estimate's sigma, the
+             # velocity by its whole residual (RecurrentRefineHead.update).
+             "kalman_box": {"model.refine_head.update": "kalman",
+                            "model.refine_head.kalman_attributes": (0, 1, 2, 3, 4, 5, 6)}}
 TEST_TIME_PAIRS = (("pred", "static"), ("pred", "gt"), ("pred", "current_only"),
-                   ("gt", "pred"), ("gt", "current_only"))
+                   ("gt", "pred"), ("gt", "current_only"),
+                   ("pred", "kalman_box"), ("static", "kalman_box"), ("gt", "kalman_box"))
 TABLE5_VARIANTS = ("static", "pred", "gt", "single_frame")
 FIG5_VARIANTS = ("pred", "static")
 FIG5_ITERS = (0, 1, 2, 3, 4, 5)
@@ -144,6 +151,10 @@ COMPARISONS = [("table5", *claim) for claim in TABLE5_CLAIMS] + [
     ("test_time.pred", "pred", "current_only", "mATE_moving", -1),
     ("test_time.gt", "gt", "pred", "mATE_moving", -1),
     ("test_time.gt", "gt", "current_only", "mATE_moving", -1),
+    # The Kalman update against the paper's, on the same weights.
+    ("test_time.pred", "kalman_box", "pred", "NDS", +1),
+    ("test_time.static", "kalman_box", "static", "NDS", +1),
+    ("test_time.gt", "kalman_box", "gt", "NDS", +1),
 ] + [("table5_extra_val", *claim) for claim in TABLE5_CLAIMS]
 
 

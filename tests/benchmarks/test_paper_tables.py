@@ -105,6 +105,12 @@ def test_every_table_by_default(pt, fake_stages, tmp_path):
     assert {c["table"].split(".")[0] for c in result["comparisons"]} == {"table5", "table4", "test_time"}
     text = pt.markdown(result)
     assert all(s in text for s in ("Table 4 analog", "Fig. 5 analog", "Motion at test time"))
+    # Lever 8: each motion's trained runs evaluated with the box-only Kalman update, and compared on NDS.
+    assert {t for t, tests in result["test_time"].items() if "kalman_box" in tests} == {"pred", "static", "gt"}
+    kalman = [o for stage, o in fake_stages["evaluations"] if stage.endswith("_test_kalman_box")]
+    assert len(kalman) == 9 and all(o["model.refine_head.update"] == "kalman" for o in kalman)
+    assert {(c["table"], c["metric"]) for c in result["comparisons"] if c["a"] == "kalman_box"} == {
+        ("test_time.pred", "NDS"), ("test_time.static", "NDS"), ("test_time.gt", "NDS")}
 
 
 def test_pgd_alone_trains_only_its_detector_and_table4_rows(pt, fake_stages, tmp_path):

@@ -370,3 +370,55 @@ def test_coarse_iterations_need_the_coarse_volume_size():
         tiny_head(coarse_iters=1)
     with pytest.raises(ValueError, match="coarse_iters must be a whole number"):
         tiny_head(coarse_iters=-1, coarse_spatial_size=(3, 3))
+
+
+class ScriptedNet(torch.nn.Module):
+    """A RefineNet stand-in: call i returns the residual ``residuals[i]`` and σ ``sigmas[i]`` for
+    every box and frame (attribute 0; the others 0 with σ 1)."""
+
+    def __init__(self, residuals, sigmas):
+        super().__init__()
+        self.residuals, self.sigmas, self.calls = residuals, sigmas, 0
+
+    def forward(self, cost):
+        n = cost.frames.shape[0] * cost.frames.shape[1]
+        residuals, log_sigma = torch.zeros(n, 9), torch.zeros(n, 9)
+        residuals[:, 0] = self.residuals[self.calls]
+        log_sigma[:, 0] = math.log(self.sigmas[self.calls])
+        self.calls += 1
+        return residuals.to(cost.frames), log_sigma.to(cost.frames)
+
+
+@pytest.mark.parametrize("update", ["replace", "kalman"])
+def test_kalman_update_moves_a_box_by_the_gain_of_the_two_uncertainties(update, device):
+    head = tiny_head(update=update).to(device)
+    head.net = ScriptedNet(residuals=[1.0, 1.0, 1.0], sigmas=[2.0, 1.0, 0.5])
+    boxes = torch.tensor([[10.0, 2.0, 0.5, 4.0, 2.0, 1.5, 0.3, 1.0, 0.0]], device=device)
+    final, its = head(boxes, lambda b: torch.rand(1, 2, 4, 3, 5, 5, device=device),
+                      torch.tensor([[0.0, 0.5]], device=device), torch.ones(1, 2, dtype=torch.bool, device=device))
+    steps = [(it["refined"] - it["boxes"])[0, 0].item() for it in its]
+    if update == "replace":
+        assert steps == pytest.approx([1.0, 1.0, 1.0])
+    else:
+        # The proposal has no σ: the first step is the whole residual, and the box then has σ² = 4.
+        # Step 2: K = 4 / (4 + 1) = 0.8, posterior 4 x 1 / 5 = 0.8. Step 3: K = 0.8 / (0.8 + 0.25).
+        assert steps == pytest.approx([1.0, 0.8, 0.8 / 1.05])
+    # The other attributes got zero residuals and move by none of them.
+    assert torch.equal(final[0, 1:], boxes[0, 1:])
+
+
+def test_kalman_update_leaves_the_attributes_it_is_not_given_undamped(device):
+    head = tiny_head(update="kalman", kalman_attributes=(1, 2)).to(device)
+    head.net = ScriptedNet(residuals=[1.0, 1.0], sigmas=[2.0, 1.0])
+    boxes = torch.zeros(1, 9, device=device)
+    boxes[0, 3:6] = 1.0
+    _, its = head(boxes, lambda b: torch.rand(1, 1, 4, 3, 5, 5, device=device), torch.zeros(1, 1, device=device),
+                  torch.ones(1, 1, dtype=torch.bool, device=device), num_iters=2)
+    assert [(it["refined"] - it["boxes"])[0, 0].item() for it in its] == pytest.approx([1.0, 1.0])
+
+
+def test_unknown_update_or_attribute_is_rejected():
+    with pytest.raises(ValueError, match="update must be one of"):
+        tiny_head(update="average")
+    with pytest.raises(ValueError, match="kalman_attributes must be indices"):
+        tiny_head(update="kalman", kalman_attributes=(7, 9))

@@ -23,6 +23,16 @@ from .fusion import FUSIONS, fuse_estimates, fusion_weights
 from .refine_net import DecoupledRefineNet, RefineNet
 
 COSTS = ("concat", "concat_corr", "concat_search")
+UPDATES = ("replace", "kalman")
+
+
+def kalman_step(box_var: torch.Tensor, var: torch.Tensor, damped: torch.Tensor):
+    """The gain of a new estimate of variance ``var`` (R, A) for boxes of variance ``box_var``
+    (R, A; inf: a proposal, which has none), and the refined boxes' variance. Attributes outside
+    ``damped`` (A,) bool, and proposals, take the whole estimate (gain 1, variance ``var``)."""
+    damped = damped & ~torch.isinf(box_var)
+    gain = torch.where(damped, box_var / (box_var + var), torch.ones_like(var))
+    return gain, torch.where(damped, box_var * var / (box_var + var), var)
 
 
 @MODELS.register_module()
@@ -65,6 +75,15 @@ class RecurrentRefineHead(nn.Module):
             moves more than the fine volume's half-width between frames is outside its past volume.
             Measured: no better velocity (docs/results.md, "Lever 5"); kept as an option.
         coarse_spatial_size: (Y, X) cells of the coarse volumes (DORT fills it in).
+        update: how an iteration's fused residual moves the box. ``'replace'`` (the paper): by the
+            whole residual. ``'kalman'``: by ``K Δ`` per attribute, ``K = σ_b² / (σ_b² + σ²)``,
+            where σ is the iteration's fused σ and σ_b that of the box it started from (infinite
+            for the proposal, so the first iteration moves it fully; afterwards the Kalman
+            posterior ``σ_b² σ² / (σ_b² + σ²)``). An estimate the net is less sure of than of the
+            box it refines moves it less; the point is the later iterations, which add noise to
+            boxes that are already good (docs/results.md, "Lever 8").
+        kalman_attributes: the attributes ``'kalman'`` damps (indices into ``x, y, z, l, w, h, yaw,
+            vx, vy``); the others move by their whole residual. Default: all nine.
     """
 
     def __init__(self, in_channels: int, block_channels=(256, 256, 256, 64, 64, 64),
@@ -72,8 +91,17 @@ class RecurrentRefineHead(nn.Module):
                  loss_refine=dict(type="LaplacianLoss"), coder=dict(type="BoxResidualCoder"),
                  pooling: str = "flatten", spatial_size=None, cost: str = "concat",
                  attribute_groups=None, num_3d_blocks: int = 0, search_radius: int = 3,
-                 coarse_iters: int = 0, coarse_spatial_size=None):
+                 coarse_iters: int = 0, coarse_spatial_size=None, update: str = "replace",
+                 kalman_attributes=tuple(range(9))):
         super().__init__()
+        if update not in UPDATES:
+            raise ValueError(f"RecurrentRefineHead: update must be one of {UPDATES}, got {update!r}")
+        self.update = update
+        if not set(kalman_attributes) <= set(range(9)):
+            raise ValueError(f"RecurrentRefineHead: kalman_attributes must be indices in 0..8, "
+                             f"got {kalman_attributes!r}")
+        self.register_buffer("kalman_mask", torch.zeros(9, dtype=torch.bool), persistent=False)
+        self.kalman_mask[list(kalman_attributes)] = True
         if not (isinstance(coarse_iters, int) and coarse_iters >= 0):
             raise ValueError(f"RecurrentRefineHead: coarse_iters must be a whole number >= 0, got {coarse_iters!r}")
         if coarse_iters and pooling == "flatten" and coarse_spatial_size is None:
@@ -115,16 +143,19 @@ class RecurrentRefineHead(nn.Module):
         """(R, T, C, Z, Y, X) volumes and (R, T) Δt -> (R * T, 2C + 1 [+ E], Z, Y, X) cost volumes."""
         return self.cost_parts(volumes, time_offsets).dense()
 
-    def refine_once(self, boxes, volumes, time_offsets, frame_valid, axes_yaw=None, net=None):
+    def refine_once(self, boxes, volumes, time_offsets, frame_valid, axes_yaw=None, net=None, gain=None):
         """One iteration: per-frame residuals and log σ (R, T, 9), and the fused update
         (residuals in the volumes' axes, turned by ``axes_yaw`` (R,) from the reference frame's).
-        ``net``: the RefineNet to use (default ``self.net``)."""
+        ``net``: the RefineNet to use (default ``self.net``); ``gain``: optional ``(R, 9) fused
+        σ -> (R, 9)`` factors of the fused residual (``update='kalman'``)."""
         R, T = volumes.shape[:2]
         # In parts: RefineNet's first convolutions read them without the concatenation (cost_volume.py).
         residuals, log_sigma = (self.net if net is None else net)(self.cost_parts(volumes, time_offsets))
         code = self.coder.code_size
         residuals, log_sigma = residuals.view(R, T, code), log_sigma.view(R, T, code)
         fused = fuse_estimates(residuals, log_sigma, frame_valid, self.fusion)
+        if gain is not None:
+            fused = gain(self.fused_sigma(dict(log_sigma=log_sigma, mask=frame_valid[..., None]))) * fused
         return residuals, log_sigma, self.coder.decode(boxes, fused, axes_yaw)
 
     def forward(self, boxes, extract, time_offsets, frame_valid, num_iters: int = 3, axes_of=None,
@@ -156,12 +187,20 @@ class RecurrentRefineHead(nn.Module):
             return boxes, iterations
         frame_valid = frame_valid.clone()
         frame_valid[:, 0] = True  # the current frame's own estimate always exists
+        box_var = torch.full_like(boxes, float("inf"))  # σ_b² of the boxes an iteration starts from
+
+        def kalman_gain(fused_sigma):
+            nonlocal box_var
+            gain, box_var = kalman_step(box_var, fused_sigma.detach() ** 2, self.kalman_mask)
+            return gain
+
         for i in range(num_iters):
             coarse = i < self.coarse_iters
             volumes = (extract_coarse if coarse else extract)(boxes)
             axes_yaw = None if axes_of is None else axes_of(boxes)
             residuals, log_sigma, refined = self.refine_once(boxes, volumes, time_offsets, frame_valid, axes_yaw,
-                                                             self.coarse_net if coarse else self.net)
+                                                             self.coarse_net if coarse else self.net,
+                                                             kalman_gain if self.update == "kalman" else None)
             iterations.append(dict(boxes=boxes, residuals=residuals, log_sigma=log_sigma, refined=refined,
                                    mask=frame_valid[..., None].expand_as(residuals), axes_yaw=axes_yaw))
             boxes = refined.detach()
