@@ -230,9 +230,12 @@ def test_num_frames_one_refines_from_the_current_frame_alone():
         MODELS.build(dort_cfg(num_frames=0))
 
 
-def test_predictions_carry_the_refined_boxes_fused_sigma():
+@pytest.mark.parametrize("update", ["replace", "kalman"])
+def test_predictions_carry_the_refined_boxes_sigma(update):
     torch.manual_seed(0)
-    model = MODELS.build(dort_cfg()).eval()
+    model = MODELS.build(dort_cfg(refine_head=dict(
+        type="RecurrentRefineHead", block_channels=(16, 16, 8), mlp_channels=(16, 16, 8), update=update,
+        kalman_attributes=(0, 1, 2, 3, 4, 5, 6)))).eval()
     batch = tiny_batch(2)
     with torch.no_grad():
         feats = model.extract_feat(batch)
@@ -240,11 +243,15 @@ def test_predictions_carry_the_refined_boxes_fused_sigma():
         props = model.get_proposals(batch, feats, training=False)
         boxes, labels, batch_idx, chosen = model.select_proposals(props)
         _, iterations = model.refine(boxes, batch_idx, feats, batch)
-    last = iterations[-1]
-    # By hand: the fusion weights of the last iteration times its per-frame sigma.
+    # By hand: each iteration's fused sigma is its fusion weights times its per-frame sigma.
     from dort_plugin.models.refine_heads.fusion import fusion_weights
-    w = fusion_weights(last["log_sigma"], last["mask"][..., 0], model.refine_head.fusion)
-    expected = (w * last["log_sigma"].exp()).sum(1)
+    fused = [(fusion_weights(it["log_sigma"], it["mask"][..., 0], model.refine_head.fusion)
+              * it["log_sigma"].exp()).sum(1) for it in iterations]
+    expected = fused[-1].clone()
+    if update == "kalman":
+        # The damped attributes' posterior after the iterations: 1 / sigma^2 = sum of 1 / sigma_i^2.
+        expected[:, :7] = sum(f[:, :7] ** -2 for f in fused) ** -0.5
+        assert (expected[:, :7] < fused[-1][:, :7]).all()
     for b, order in enumerate(chosen):
         sig = out[b]["sigmas"]
         assert sig.shape == out[b]["boxes"].shape

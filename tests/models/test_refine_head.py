@@ -403,6 +403,9 @@ def test_kalman_update_moves_a_box_by_the_gain_of_the_two_uncertainties(update, 
         # The proposal has no σ: the first step is the whole residual, and the box then has σ² = 4.
         # Step 2: K = 4 / (4 + 1) = 0.8, posterior 4 x 1 / 5 = 0.8. Step 3: K = 0.8 / (0.8 + 0.25).
         assert steps == pytest.approx([1.0, 0.8, 0.8 / 1.05])
+    # The refined box's sigma: the last estimate's under 'replace', the posterior 0.8 x 0.25 / 1.05 under 'kalman'.
+    assert head.refined_sigma(its[-1])[0, 0].item() == pytest.approx(
+        0.5 if update == "replace" else math.sqrt(0.8 * 0.25 / 1.05))
     # The other attributes got zero residuals and move by none of them.
     assert torch.equal(final[0, 1:], boxes[0, 1:])
 

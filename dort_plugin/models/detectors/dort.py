@@ -353,8 +353,8 @@ class DORT(BaseDetector):
     def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
         """Refined boxes per sample in the feature frame (``bda`` applied), the proposals'
         ``scores`` and ``labels``; the proposals beyond ``max_proposals`` pass through.
-        ``sigmas (K, 9)`` is the predicted uncertainty of each refined box's last update
-        (:meth:`RecurrentRefineHead.fused_sigma`; metres and m/s for position and velocity), NaN
+        ``sigmas (K, 9)`` is the predicted uncertainty of each refined box
+        (:meth:`RecurrentRefineHead.refined_sigma`; metres and m/s for position and velocity), NaN
         for the boxes that were not refined (the tracker then uses its own noise model)."""
         feats = feats or self.extract_feat(batch)
         proposals = self.get_proposals(batch, feats, training=False)
@@ -364,8 +364,8 @@ class DORT(BaseDetector):
             targets, matched = self.assign_targets(boxes, labels, batch_idx, batch)
             gt_velocity = torch.where(matched[:, None], targets[:, 7:9], boxes[:, 7:9])
         refined, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity)
-        sigma = self.refine_head.fused_sigma(iterations[-1]) if iterations else refined.new_full(refined.shape,
-                                                                                               float("nan"))
+        sigma = (self.refine_head.refined_sigma(iterations[-1]) if iterations
+                 else refined.new_full(refined.shape, float("nan")))
         out = []
         for b, (p, order) in enumerate(zip(proposals, chosen)):
             result = {k: v.clone() for k, v in p.items() if k in ("boxes", "scores", "labels")}

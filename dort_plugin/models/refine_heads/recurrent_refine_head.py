@@ -203,15 +203,23 @@ class RecurrentRefineHead(nn.Module):
                                                              kalman_gain if self.update == "kalman" else None)
             iterations.append(dict(boxes=boxes, residuals=residuals, log_sigma=log_sigma, refined=refined,
                                    mask=frame_valid[..., None].expand_as(residuals), axes_yaw=axes_yaw))
+            if self.update == "kalman":
+                iterations[-1]["posterior_sigma"] = box_var.sqrt()  # the refined box's, after the step
             boxes = refined.detach()
         return boxes, iterations
 
     def fused_sigma(self, iteration: dict) -> torch.Tensor:
         """Predicted uncertainty (R, 9) of an iteration's fused update: the per-frame σ averaged
-        with the fusion weights (what the tracker's gating reads as each refined box's sigma)."""
+        with the fusion weights (under ``update='replace'``, the refined box's: :meth:`refined_sigma`)."""
         valid = iteration["mask"][..., 0]
         weights = fusion_weights(iteration["log_sigma"], valid, self.fusion)
         return (weights * iteration["log_sigma"].exp()).sum(dim=1)
+
+    def refined_sigma(self, iteration: dict) -> torch.Tensor:
+        """Predicted uncertainty (R, 9) of an iteration's refined boxes: with ``update='kalman'``
+        the Kalman posterior, smaller than the estimate's own σ where the box kept its prior;
+        otherwise the fused σ (the refined box is the estimate)."""
+        return iteration["posterior_sigma"] if "posterior_sigma" in iteration else self.fused_sigma(iteration)
 
     def loss(self, iterations, targets: torch.Tensor, matched: torch.Tensor) -> dict:
         """``loss_refine`` summed over iterations (equal weights, paper Sec. 4.3.2) for the
