@@ -20,14 +20,16 @@ interleaving the GEMM, the compute steps and the loader-fed iterations (medians 
 with the throughput levers of docs/results.md switched off, for before/after ratios in one run;
 a config's two rows alternate repeat by repeat.
 
-    OMP_NUM_THREADS=2 python benchmarks/bench_train_step.py [--repeats 5] [--baseline]
+    OMP_NUM_THREADS=2 python benchmarks/bench_train_step.py [--repeats 5] [--baseline] [--amp]
     python benchmarks/bench_train_step.py --levers [--repeats 9]  # each lever alone, interleaved
 
 The synthetic dataset is generated in a temporary folder (``--root`` reuses one); DORT's detector
 is untrained unless ``--detector-checkpoint`` names one (an untrained detector's proposals match
 no ground truth, so DORT refines all ``max_proposals`` of them: more work than after training).
-``--smoke`` runs the same code at tiny sizes (112x192 images, one repeat) so the test suite keeps
-the benchmark running; its figures mean nothing.
+``--amp`` adds a ``[bf16 autocast]`` row per config: the same step under ``optim_wrapper.amp=True``
+(bfloat16 autocast on the CPU, ``dort_plugin/engine/amp.py``), its GEMM rate a bfloat16 matmul's.
+``--smoke`` runs the same code at tiny sizes (112x192 images, one repeat, with the ``--amp`` rows) so
+the test suite keeps the benchmark running; its figures mean nothing.
 """
 from __future__ import annotations
 
@@ -50,6 +52,7 @@ sys.path.insert(0, str(REPO))
 
 from dort_plugin import demo  # noqa: E402
 from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E402
+from dort_plugin.engine.amp import amp_dtype  # noqa: E402
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
@@ -74,9 +77,9 @@ REFINEMENT_BASE = REPO / "configs" / "dort" / "_base_" / "refinement.py"
 SMOKE_IMAGE = (192, 112)  # (width, height)
 
 
-def gemm_gflops(size: int) -> float:
-    """fp32 GFLOP/s of one ``size``-cubed matmul (best of three, after a warm-up)."""
-    a, b = torch.randn(size, size), torch.randn(size, size)
+def gemm_gflops(size: int, dtype: torch.dtype = torch.float32) -> float:
+    """GFLOP/s of one ``size``-cubed matmul in ``dtype`` (best of three, after a warm-up)."""
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
     a @ b
     best = float("inf")
     for _ in range(3):
@@ -87,8 +90,9 @@ def gemm_gflops(size: int) -> float:
 
 
 class Trainer:
-    """One training step as the runner does it (forward, sum of the ``loss`` keys, backward,
-    clipping, optimiser step), for a model built by :class:`Runner` from a config."""
+    """One training step as the runner does it (forward, under ``optim_wrapper.amp``'s autocast, sum
+    of the ``loss`` keys, backward, clipping, optimiser step), for a model built by :class:`Runner`
+    from a config. (A float16 run's loss scaling is left out: it costs next to nothing.)"""
 
     def __init__(self, cfg: Config, work_dir: Path):
         self.runner = Runner(cfg, work_dir=work_dir, seed=0, progress=False)
@@ -96,6 +100,7 @@ class Trainer:
         optim_cfg = dict(cfg.get("optim_wrapper", {}))
         self.optimizer = build_optimizer(self.model, optim_cfg.get("optimizer", dict(type="AdamW", lr=2e-4)))
         self.clip = optim_cfg.get("clip_grad")
+        self.autocast = amp_dtype(optim_cfg, self.runner.device)
         self.loader = self.runner.build_dataloader(cfg.train_dataloader, train=True)
         self._batches = iter(self.loader)
 
@@ -112,7 +117,9 @@ class Trainer:
 
     def step(self, batch: dict) -> None:
         batch = move_to_device(batch, self.runner.device)
-        losses = self.model(batch, mode="loss")
+        with (torch.autocast(self.runner.device.type, dtype=self.autocast) if self.autocast is not None
+              else contextlib.nullcontext()):
+            losses = self.model(batch, mode="loss")
         loss = sum(v for k, v in losses.items() if "loss" in k)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -146,7 +153,8 @@ class Measurement:
     def round(self, steps: int, gemm_size: int) -> None:
         trainer = self.trainer
         prefetch = (trainer.loader.prefetch_factor or 0) if trainer.loader.num_workers else 0
-        self.gemm.append(gemm_gflops(gemm_size))
+        # The GEMM rate in the step's own precision: float32, or the autocast dtype.
+        self.gemm.append(gemm_gflops(gemm_size, trainer.autocast or torch.float32))
         for held in [trainer.next_batch() for _ in range(steps)]:
             start = time.perf_counter()
             trainer.step(held)
@@ -361,7 +369,7 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
 def print_table(rows: dict, args) -> None:
     """The table of :func:`measure` rows (printed after each row, so a long run shows its progress)."""
     print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
-          f"GEMM {args.gemm_size}^3 fp32")
+          f"GEMM {args.gemm_size}^3 in the row's precision (fp32; bf16 for the [bf16 autocast] rows)")
     head = (f"{'config':<40} {'GFLOP':>7} {'compute s':>9} {'GFLOP/s':>8} {'GEMM GFLOP/s':>12} {'of GEMM':>7} "
             f"{'iter s':>7} {'data lost':>9} {'loader s':>8}")
     print(head)
@@ -386,12 +394,15 @@ def main(argv=None) -> None:
     parser.add_argument("--scenes", type=int, default=4)
     parser.add_argument("--detector-checkpoint", type=Path, help="DORT's detector (default: untrained)")
     parser.add_argument("--baseline", action="store_true", help="add rows with the levers switched off")
+    parser.add_argument("--amp", action="store_true",
+                        help="add rows trained under optim_wrapper.amp=True (bfloat16 autocast on the CPU)")
     parser.add_argument("--levers", action="store_true",
                         help="only the levers' micro-benchmarks (each against the code it replaced)")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that it runs")
     args = parser.parse_args(argv)
     if args.smoke:
         args.repeats, args.steps, args.gemm_size, args.scenes = 1, 1, 256, 2
+        args.amp = True  # so that the autocast rows keep running too
     if args.levers or args.smoke:
         lever_micro_benchmarks(args.repeats, args.smoke)
         if args.levers:
@@ -408,14 +419,17 @@ def main(argv=None) -> None:
         root = demo.ensure_dataset(root)
         rows = {}
         for name in args.configs:
-            # A config's row and its [levers off] row alternate repeat by repeat, so that the
-            # machine's slow speed swings (20-30 % here) fall on both alike.
+            # A config's rows ([levers off], [bf16 autocast]) alternate repeat by repeat, so that the
+            # machine's slow speed swings (20-30 % here) fall on all of them alike.
             measurements = {}
-            for baseline in ((False, True) if args.baseline else (False,)):
-                label = name + (" [levers off]" if baseline else "")
+            variants = [(False, False)] + [(True, False)] * args.baseline + [(False, True)] * args.amp
+            for baseline, amp in variants:
+                label = name + (" [levers off]" if baseline else "") + (" [bf16 autocast]" if amp else "")
                 with levers_off(baseline):
                     cfg = build_config(name, root, work / label.replace(" ", "_"), args.smoke,
                                        args.detector_checkpoint, baseline)
+                    if amp:
+                        cfg.optim_wrapper.amp = True
                     measurements[label] = (baseline, Measurement(Trainer(cfg, work / label.replace(" ", "_") / "run")))
             for _ in range(args.repeats):
                 for baseline, measurement in measurements.values():

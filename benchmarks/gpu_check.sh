@@ -24,7 +24,7 @@ else
         exit 2
     fi
     "$PYTHON" -c "import torch; print('device:', torch.cuda.get_device_name(0))"
-    tests=(tests/models)
+    tests=(tests/models tests/engine/test_amp.py)  # the model tests and the runner's float16 AMP
     check_args=()
     test_limit=240; check_limit=240
 fi

@@ -14,6 +14,9 @@ def add_parser(subparsers) -> None:
     add_config_arguments(p)
     p.add_argument("--resume", nargs="?", const=True, default=None, metavar="CKPT",
                    help="resume exactly from CKPT, or from WORK_DIR/latest.pth when no path is given")
+    p.add_argument("--amp", action="store_true",
+                   help="mixed-precision training (optim_wrapper.amp=True): float16 autocast on CUDA, "
+                        "bfloat16 on the CPU")
     p.set_defaults(func=run)
 
 
@@ -23,6 +26,8 @@ def run(args) -> int:
     from dort_plugin.utils import dist
 
     cfg = load_config(args)
+    if args.amp:
+        cfg.setdefault("optim_wrapper", {})["amp"] = True
     runner = Runner(cfg, work_dir=cfg.work_dir, seed=args.seed, resume=args.resume, device=args.device,
                     progress=not args.no_progress)
     main = dist.is_main_process()

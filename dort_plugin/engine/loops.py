@@ -47,14 +47,15 @@ class TrainLoop:
         max_minutes: stop after this many minutes of training (``None``: no limit).
         val_interval: validate every this many epochs (``0``/``None``: never).
         clip_grad: ``clip_grad_norm_`` arguments (``max_norm``, ``norm_type``), or ``None``.
-        amp: float16 autocast with a ``GradScaler`` (the runner makes the scaler).
+        amp_dtype: the autocast dtype of the forward pass (:func:`~dort_plugin.engine.amp.amp_dtype`),
+            or ``None`` for float32; a float16 run's ``GradScaler`` is the runner's ``scaler``.
 
     After each iteration ``lr``, ``loss`` (the summed loss tensor) and ``grad_norm`` (``None``
     without clipping) describe it, for the hooks (``LoggerHook``).
     """
 
     def __init__(self, runner, dataloader, max_epochs=1, max_iters=None, max_minutes=None, val_interval=0,
-                 clip_grad=None, amp: bool = False):
+                 clip_grad=None, amp_dtype: torch.dtype | None = None):
         args = dict(max_epochs=max_epochs, max_iters=max_iters, max_minutes=max_minutes, val_interval=val_interval)
         self.max_epochs = config_int(args, "max_epochs", "train_cfg", minimum=1)
         self.max_iters = config_int(args, "max_iters", "train_cfg", minimum=1, allow_none=True)
@@ -64,7 +65,7 @@ class TrainLoop:
         self.runner = runner
         self.dataloader = runner.build_dataloader(dataloader, train=True) if hasattr(dataloader, "keys") \
             else dataloader
-        self.clip_grad, self.amp = clip_grad, bool(amp)
+        self.clip_grad, self.amp_dtype = clip_grad, amp_dtype
         self.lr, self.loss, self.grad_norm = None, None, None
         self._start, self._bar = None, None
 
@@ -121,7 +122,8 @@ class TrainLoop:
         runner = self.runner
         self.lr = runner.schedule.step(runner.epoch, runner.iter)
         batch = move_to_device(batch, runner.device)
-        autocast = torch.autocast("cuda", dtype=torch.float16) if self.amp else contextlib.nullcontext()
+        autocast = (torch.autocast(runner.device.type, dtype=self.amp_dtype) if self.amp_dtype is not None
+                    else contextlib.nullcontext())
         with autocast:
             losses = model(batch, mode="loss")
         loss = sum(v for k, v in losses.items() if "loss" in k)

@@ -10,7 +10,7 @@ Config keys read here::
     train_dataloader / val_dataloader / test_dataloader =
         dict(batch_size, num_workers, sampler=dict(type=..., shuffle=...), dataset=dict(type=...))
     optim_wrapper = dict(optimizer=dict(type='AdamW', lr=..., weight_decay=...),
-                         clip_grad=dict(max_norm=35, norm_type=2), amp=False)
+                         clip_grad=dict(max_norm=35, norm_type=2), amp=False, amp_dtype=None)
     param_scheduler = [dict(type='MultiStepLR', milestones=[18, 22], gamma=0.1), ...]
     train_cfg = dict(max_epochs=24, val_interval=1, max_iters=None, max_minutes=None)
     default_hooks = dict(checkpoint=dict(interval=1, interval_iters=0, max_keep_ckpts=-1),
@@ -44,6 +44,7 @@ from dort_plugin.utils import dist
 from registry import ConfigError
 
 from . import ema  # noqa: F401  (registers EMAHook)
+from .amp import amp_dtype
 from .cfg_values import config_int, config_section
 from .checkpoint import (
     atomic_torch_save,
@@ -280,12 +281,14 @@ class Runner:
         train_cfg = config_section(cfg, "train_cfg")
         self._register_default_hooks()
         optim_cfg = dict(cfg.get("optim_wrapper", {}))
-        amp = bool(optim_cfg.get("amp", False)) and self.device.type == "cuda"
-        self.train_loop = TrainLoop(self, cfg["train_dataloader"], clip_grad=optim_cfg.get("clip_grad"), amp=amp,
+        autocast_dtype = amp_dtype(optim_cfg, self.device)
+        self.train_loop = TrainLoop(self, cfg["train_dataloader"], clip_grad=optim_cfg.get("clip_grad"),
+                                    amp_dtype=autocast_dtype,
                                     **{k: train_cfg[k] for k in TRAIN_CFG_KEYS if k in train_cfg})
         self.optimizer = build_optimizer(self.model, optim_cfg.get("optimizer", dict(type="AdamW", lr=2e-4)))
         self.schedule = LRSchedule(self.optimizer, cfg.get("param_scheduler"), self.train_loop.iters_per_epoch)
-        self.scaler = torch.amp.GradScaler("cuda") if amp else None
+        # bfloat16 has float32's exponent range: only float16 needs its loss scaled.
+        self.scaler = torch.amp.GradScaler(self.device.type) if autocast_dtype == torch.float16 else None
         if dist.is_main_process():
             remove_stale_checkpoint_temporaries(self.work_dir)  # left by a kill during a write
         if self.resume_from:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from dort_plugin.structures.backend import as_float, as_like, namespace
+from dort_plugin.utils.precision import float32
 
 # Column indices of the box layout.
 X, Y, Z, L, W, H, YAW, VX, VY = range(9)
@@ -83,6 +84,7 @@ def bev_corners(boxes):
     return _place_bev(local, boxes)
 
 
+@float32
 def transform_boxes(boxes, transform):
     """Boxes (N, 9) mapped by a 4x4 transform: centre, yaw, velocity (and size) together.
 

@@ -9,15 +9,18 @@ from __future__ import annotations
 
 from dort_plugin.structures.backend import as_float, as_like, namespace
 from dort_plugin.structures.boxes import box_corners, check_boxes
+from dort_plugin.utils.precision import float32
 
 DEFAULT_MIN_DEPTH = 1e-3  # metres: points closer than this (or behind) are not projectable
 
 
+@float32
 def augmented_intrinsics(K, ida=None):
     """Intrinsics ``ida @ K`` (..., 3, 3) of the augmented image (``K`` itself without ``ida``)."""
     return K if ida is None else as_like(ida, K) @ K
 
 
+@float32
 def project_points(points, K, cam2ref=None, ida=None, image_size=None,
                    min_depth: float = DEFAULT_MIN_DEPTH):
     """Project 3D points to pixels.

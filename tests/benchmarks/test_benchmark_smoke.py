@@ -27,6 +27,7 @@ PRINTS = {
                         "plus the training split of a 2-scene set the detectors trained on too",
                         "Table 5 analog on the val split of the extra scenes",
                         "refining from 3 frames", "[paper_tables] wrote"],
+    "bench_train_step.py": ["RefineNet, forward + backward", "[bf16 autocast]", "data lost = 1 - compute / iter"],
     "bench_synth.py": ["samples/s of CPU time", "static-assumption triangulation depth error, moving objects: median",
                        "saved "],
     "probe_frustum_signal.py": ["depth at ", "ridge read-out of the BEV centre error", "Laplacian beta=1",

@@ -14,6 +14,7 @@ from torch import nn
 
 from dort_plugin.registry import MODELS, TASK_UTILS
 from dort_plugin.structures.nms import circle_nms
+from dort_plugin.utils.precision import float32
 
 from ..task_utils.gaussian import draw_gaussian, gaussian_radius
 
@@ -145,6 +146,7 @@ class CenterPointHead(nn.Module):
                                    avg_factor=max(float(mask.sum()), 1.0))
         return dict(loss_heatmap=loss_hm, loss_bbox=loss_bbox)
 
+    @float32  # scores and boxes in float32 also when the head ran under autocast
     def predict(self, preds: dict) -> list:
         """Decoded boxes per sample (in the BEV map's frame): ``boxes (K, 9)``, ``scores``, ``labels``."""
         heat = preds["heatmap"].sigmoid()

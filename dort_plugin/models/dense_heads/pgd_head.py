@@ -26,6 +26,7 @@ from dort_plugin.registry import MODELS, TASK_UTILS
 from dort_plugin.structures.boxes import box_corners
 from dort_plugin.structures.camera import project_points
 from dort_plugin.structures.nms import nms_bev
+from dort_plugin.utils.precision import float32
 
 # Regression groups of the head: name -> channels of its output.
 REG_BRANCHES = dict(offset=2, depth=1, log_size=3, yaw=1, velo=2)
@@ -252,6 +253,7 @@ class PGDHead(nn.Module):
         """
         return self.loss_by_outputs(self(feats), cam_k, cam2ref, img_shape, gt_boxes, gt_labels)
 
+    @float32  # targets (camera geometry) and losses in float32 under autocast
     def loss_by_outputs(self, outputs: dict, cam_k: torch.Tensor, cam2ref: torch.Tensor,
                         img_shape: tuple, gt_boxes: list, gt_labels: list) -> dict:
         """``loss`` on the raw outputs of ``forward`` (dict of per-level lists)."""
@@ -307,6 +309,7 @@ class PGDHead(nn.Module):
         """
         return self.predict_by_outputs(self(feats), cam_k, cam2ref)
 
+    @float32  # decoding and NMS in float32 also when the head ran under autocast
     def predict_by_outputs(self, outputs: dict, cam_k: torch.Tensor, cam2ref: torch.Tensor) -> list:
         """``predict`` on the raw outputs of ``forward`` (dict of per-level lists)."""
         cfg = self.test_cfg

@@ -13,6 +13,7 @@ from torch import nn
 from dort_plugin.models.base_detector import BaseDetector
 from dort_plugin.models.image_normalization import normalized_images
 from dort_plugin.registry import MODELS
+from dort_plugin.utils.precision import autocast_off
 
 REQUIRED_KEYS = ("img", "intrinsics", "ida", "cam2ref", "ref2cur", "bda")
 
@@ -80,7 +81,8 @@ class BEVDepth(BaseDetector):
         the normalised ``images (B, T, N, 3, H, W)``."""
         feats, frustum = self._lift_frame(batch, images, t)
         k, ida, cam2ref = batch["intrinsics"][:, t], batch["ida"][:, t], batch["cam2ref"][:, t]
-        cam2cur = batch["ref2cur"][:, t, None] @ cam2ref  # static world: ego motion only
+        with autocast_off():  # a frame transform: float32 (utils/precision.py)
+            cam2cur = batch["ref2cur"][:, t, None] @ cam2ref  # static world: ego motion only
         bev = self.view_transformer.splat(frustum["depth"], frustum["context"], k, ida, cam2cur)
         return feats, frustum, bev
 

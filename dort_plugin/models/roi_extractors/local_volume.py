@@ -33,6 +33,7 @@ from torch import nn
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.boxes import rotate_bev
 from dort_plugin.structures.camera import project_points
+from dort_plugin.utils.precision import float32
 
 from .frustum_sampling import pool_lifted_frustum
 
@@ -126,6 +127,7 @@ class LocalVolumeRoIExtractor(nn.Module):
         offsets = torch.cat([turned, offsets[None, :, 2:].expand(len(boxes), -1, -1)], -1)
         return boxes[:, None, :3] + offsets
 
+    @float32
     def forward(self, boxes: torch.Tensor, batch_idx: torch.Tensor, frustum: dict, batch: dict,
                 depth_bins, stride: int, gt_velocity: torch.Tensor | None = None, motion: str | None = None):
         """Local volumes of every box in every frame.

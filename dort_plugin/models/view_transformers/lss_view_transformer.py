@@ -13,6 +13,7 @@ from torch import nn
 
 from dort_plugin.registry import MODELS
 from dort_plugin.structures.camera import augmented_intrinsics
+from dort_plugin.utils.precision import float32
 
 from .depth_loss import depth_loss
 from .depth_net import CAMERA_PARAM_DIM, DepthNet, camera_params
@@ -25,6 +26,7 @@ def depth_bin_centers(dbound, device=None) -> torch.Tensor:
     return dmin + (torch.arange(grid_size(dbound), device=device, dtype=torch.float32) + 0.5) * step
 
 
+@float32  # geometry: half precision would move far points across BEV cell borders
 def frustum_points(intrinsics: torch.Tensor, ida: torch.Tensor, cam2target: torch.Tensor,
                    feat_hw: tuple, stride: int, dbound) -> torch.Tensor:
     """Target-frame coordinates of every frustum point of every camera.
@@ -42,20 +44,16 @@ def frustum_points(intrinsics: torch.Tensor, ida: torch.Tensor, cam2target: torc
     """
     h, w = feat_hw
     dev = cam2target.device
-    # Geometry in float32 even under autocast: half precision would misplace far points by
-    # several centimetres, enough to move them across BEV cell borders.
-    with torch.autocast(device_type=dev.type, enabled=False):
-        depth = depth_bin_centers(dbound, dev)
-        v = (torch.arange(h, device=dev, dtype=torch.float32) + 0.5) * stride
-        u = (torch.arange(w, device=dev, dtype=torch.float32) + 0.5) * stride
-        d, vv, uu = torch.meshgrid(depth, v, u, indexing="ij")
-        # Homogeneous pixels scaled by depth: (u d, v d, d), so that inv(ida @ K) gives camera xyz.
-        pix = torch.stack([uu * d, vv * d, d], dim=-1)  # (D, h, w, 3)
-        cam2target = cam2target.float()
-        img2cam = torch.linalg.inv(augmented_intrinsics(intrinsics.float(), ida.float()))
-        rot = cam2target[..., :3, :3] @ img2cam
-        lead = rot.shape[:-2]
-        pts = torch.einsum("...ij,pj->...pi", rot, pix.view(-1, 3)) + cam2target[..., None, :3, 3]
+    depth = depth_bin_centers(dbound, dev)
+    v = (torch.arange(h, device=dev, dtype=torch.float32) + 0.5) * stride
+    u = (torch.arange(w, device=dev, dtype=torch.float32) + 0.5) * stride
+    d, vv, uu = torch.meshgrid(depth, v, u, indexing="ij")
+    # Homogeneous pixels scaled by depth: (u d, v d, d), so that inv(ida @ K) gives camera xyz.
+    pix = torch.stack([uu * d, vv * d, d], dim=-1)  # (D, h, w, 3)
+    img2cam = torch.linalg.inv(augmented_intrinsics(intrinsics, ida))
+    rot = cam2target[..., :3, :3] @ img2cam
+    lead = rot.shape[:-2]
+    pts = torch.einsum("...ij,pj->...pi", rot, pix.view(-1, 3)) + cam2target[..., None, :3, 3]
     return pts.view(*lead, *pix.shape)
 
 
@@ -119,6 +117,7 @@ class LSSViewTransformer(nn.Module):
         return dict(depth=logits.softmax(dim=1).view(*lead, self.num_bins, h, w),
                     context=context.view(*lead, self.context_channels, h, w))
 
+    @float32
     def splat(self, depth: torch.Tensor, context: torch.Tensor, intrinsics: torch.Tensor,
               ida: torch.Tensor, cam2target: torch.Tensor) -> torch.Tensor:
         """Outer-product lift of the frustum and sum-pooling into the BEV grid of the target frame.
