@@ -50,7 +50,9 @@ def frustum_points(intrinsics: torch.Tensor, ida: torch.Tensor, cam2target: torc
     d, vv, uu = torch.meshgrid(depth, v, u, indexing="ij")
     # Homogeneous pixels scaled by depth: (u d, v d, d), so that inv(ida @ K) gives camera xyz.
     pix = torch.stack([uu * d, vv * d, d], dim=-1)  # (D, h, w, 3)
-    img2cam = torch.linalg.inv(augmented_intrinsics(intrinsics, ida))
+    # float32 whatever the inputs (as before the decorator, which only acts under autocast).
+    cam2target = cam2target.float()
+    img2cam = torch.linalg.inv(augmented_intrinsics(intrinsics.float(), ida.float()))
     rot = cam2target[..., :3, :3] @ img2cam
     lead = rot.shape[:-2]
     pts = torch.einsum("...ij,pj->...pi", rot, pix.view(-1, 3)) + cam2target[..., None, :3, 3]
