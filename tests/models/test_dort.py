@@ -319,6 +319,27 @@ def test_coarse_grid_refines_first_from_larger_volumes_of_the_same_motion():
     assert model.refine_head.net.out.weight.grad.abs().sum() > 0
 
 
+def test_with_static_gives_refinenet_both_warps_of_each_frame(device, to_device):
+    # The extractor's volumes have 2C channels; the head's cost volume [V_0, V_t, dt] reads 4C + 1.
+    torch.manual_seed(0)
+    extractor = dict(type="LocalVolumeRoIExtractor", xy_range=(-2.0, 2.0), z_range=(-1.0, 1.0), cell_size=1.0,
+                     with_static=True)
+    model = MODELS.build(dort_cfg(roi_extractor=extractor)).to(device).train()
+    assert model.refine_head.net.blocks[0].conv1.weight.shape[1] == 4 * C + 1
+    torch.nn.init.normal_(model.refine_head.net.out.weight, std=0.01)   # zero at start: no gradient below it
+    batch = to_device(tiny_batch(2))
+    seen = []
+    original = model.refine_head.refine_once
+    model.refine_head.refine_once = lambda b, volumes, *a, **kw: (seen.append(volumes.shape), original(b, volumes, *a, **kw))[1]
+    losses = model.loss(batch)
+    assert losses["num_matched"] > 0 and seen and all(shape[2] == 2 * C for shape in seen)
+    losses["loss_refine"].backward()
+    assert model.refine_head.net.blocks[0].conv1.weight.grad[:, 3 * C:4 * C].abs().sum() > 0   # the static half of V_t
+    with torch.no_grad():
+        out = model.eval().predict(batch)
+    assert torch.isfinite(out[0]["boxes"]).all()
+
+
 def test_coarse_grid_and_coarse_iters_go_together():
     head = dict(type="RecurrentRefineHead", block_channels=(16, 16, 8), mlp_channels=(16, 16, 8))
     with pytest.raises(ValueError, match="coarse_grid and refine_head.coarse_iters"):

@@ -181,6 +181,36 @@ def test_min_speed_warps_slower_predicted_motion_as_static(min_speed, lined_up, 
     assert static[0, 1, 1, 0, 2, 0].item() == pytest.approx(1.0, abs=1e-5)
 
 
+@pytest.mark.parametrize("frames", [2, 3])
+def test_with_static_stacks_the_motion_warp_and_the_static_warp(frames, device):
+    # The setting above (the object at 4 m/s, the ego 3 m per 0.5 s): channels 0..C-1 are the
+    # ``pred`` warp (the past peak lined up, in the centre cell), C..2C-1 the static one (the peak
+    # v * Δt behind, 2 m per past frame); the current frame is the same volume twice.
+    ref2cur = torch.eye(4).expand(1, frames, 4, 4).clone()
+    ref2cur[0, :, 0, 3] = -3.0 * torch.arange(frames)
+    depth, context = empty_frustum(frames, device)
+    for t in range(frames):
+        # 0.5 t s earlier the object was 2 t m back, 3 t m further from the ego of then: 19.5 + t m.
+        plant(depth, context, t, 12, 7, 19.5 + t)
+    frustum, batch = dict(depth=depth, context=context), make_batch(frames, ref2cur, device=device)
+    box, idx = box_at(19.5, 0.0, 1.5, vx=4.0, device=device), torch.tensor([0], device=device)
+    kw = dict(xy_range=(-4.5, 4.5), z_range=(-0.5, 0.5), cell_size=1.0)
+    both, valid = LocalVolumeRoIExtractor(with_static=True, **kw).to(device)(box, idx, frustum, batch, DBINS, STRIDE)
+    pred, pred_valid = LocalVolumeRoIExtractor(**kw).to(device)(box, idx, frustum, batch, DBINS, STRIDE)
+    static, _ = LocalVolumeRoIExtractor(motion="static", **kw).to(device)(box, idx, frustum, batch, DBINS, STRIDE)
+    assert both.shape == (1, frames, 2 * C, 1, 9, 9)
+    assert torch.equal(both[:, :, :C], pred) and torch.equal(both[:, :, C:], static)
+    assert torch.equal(both[:, 0, :C], both[:, 0, C:]) and torch.equal(valid, pred_valid)
+    for t in range(frames):
+        assert both[0, t, 1, 0, 4, 4].item() == pytest.approx(1.0, abs=1e-5)             # lined up
+        assert both[0, t, C + 1, 0, 4, 4 - 2 * t].item() == pytest.approx(1.0, abs=1e-5)  # 2 t m behind
+    empty, _ = LocalVolumeRoIExtractor(with_static=True, **kw).to(device)(box[:0], idx[:0], frustum, batch, DBINS,
+                                                                           STRIDE)
+    assert empty.shape == (0, frames, 2 * C, 1, 9, 9)
+    with pytest.raises(ValueError, match="with_static must be True or False"):
+        LocalVolumeRoIExtractor(with_static="yes")
+
+
 def test_min_speed_and_motion_are_checked():
     with pytest.raises(ValueError, match="min_speed must be >= 0"):
         LocalVolumeRoIExtractor(min_speed=-1.0)

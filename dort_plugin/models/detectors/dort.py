@@ -48,8 +48,9 @@ class DORT(BaseDetector):
     Args:
         proposal_detector: config of any registered detector (``base_detector`` contract).
         roi_extractor: ``LocalVolumeRoIExtractor`` config (its ``motion`` picks pred/static/gt).
-        refine_head: ``RecurrentRefineHead`` config; ``in_channels`` defaults to the frustum's
-            context channels and ``spatial_size`` to the RoI extractor's (Y, X) cells.
+        refine_head: ``RecurrentRefineHead`` config; ``in_channels`` defaults to the channels of
+            the RoI extractor's volumes (the frustum's context channels, twice with its
+            ``with_static``) and ``spatial_size`` to the RoI extractor's (Y, X) cells.
         view_transformer: ``LSSViewTransformer`` config for detectors without a frustum; when
             given it is used even if the detector has one.
         num_iters: recurrent iterations k (paper: 3).
@@ -112,10 +113,12 @@ class DORT(BaseDetector):
         self.roi_extractor = MODELS.build(roi_extractor)
         refine_head = dict(refine_head)
         if "in_channels" not in refine_head:
-            if self.view_transformer is not None:
-                refine_head["in_channels"] = self.view_transformer.context_channels
-            else:
-                refine_head["in_channels"] = self.proposal_detector.view_transformer.context_channels
+            lifting = self.view_transformer if self.view_transformer is not None else \
+                self.proposal_detector.view_transformer
+            channels = lifting.context_channels
+            # An extractor may stack more than one volume per frame (with_static); others sample C.
+            out_channels = getattr(self.roi_extractor, "out_channels", None)
+            refine_head["in_channels"] = out_channels(channels) if out_channels else channels
         refine_head.setdefault("spatial_size", self.roi_extractor.grid_shape[1:])
         if (coarse_grid is None) != (not refine_head.get("coarse_iters", 0)):
             raise ValueError("DORT: coarse_grid and refine_head.coarse_iters > 0 go together (got coarse_grid="

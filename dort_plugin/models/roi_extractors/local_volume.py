@@ -10,7 +10,10 @@ For a past frame (Sec. 3, 4.3.1) the grid of an object is first moved back along
 motion (constant velocity: ``p - v * Δt`` in the current reference frame), then by the ego motion
 into that frame's reference and cameras. ``motion`` chooses the velocity: ``'pred'`` (the current
 estimate), ``'static'`` (zero: the assumption of BEVDet4D / BEVDepth) or ``'gt'`` (the matched
-ground-truth velocity; an ablation).
+ground-truth velocity; an ablation). ``with_static=True`` (not in the paper) also samples each past
+frame under the static warp and stacks the two volumes along the channels (C -> 2C), so RefineNet
+sees where the object's motion puts it *and* where it was displaced to by that motion
+(docs/results.md, "Lever 9").
 
 Grid: the paper uses 0.8 m cells over X, Z in [-5, 5] m and Y in [-4, 2] m in the axes of a camera
 (y down), i.e. z in [-2, 4] m in our z-up reference frame. ``axes`` chooses the horizontal axes:
@@ -83,17 +86,22 @@ class LocalVolumeRoIExtractor(nn.Module):
         min_speed: with ``motion='pred'``, a predicted speed below this (m/s) warps as static:
             a parked object's predicted velocity is noise, and the static warp is exact for it
             (0: every predicted velocity warps; not in the paper).
+        with_static: each frame's volume is ``[V_motion, V_static]`` (2C channels): the volume
+            warped by ``motion`` and the one warped by the ego motion alone (for the current frame
+            the same volume twice). Not in the paper.
     """
 
     def __init__(self, xy_range=(-5.0, 5.0), z_range=(-2.0, 4.0), cell_size=0.8, axes="ego",
-                 cells="fit", motion="pred", min_speed: float = 0.0):
+                 cells="fit", motion="pred", min_speed: float = 0.0, with_static: bool = False):
         super().__init__()
         for name, value, allowed in (("motion", motion, MOTIONS), ("axes", axes, AXES), ("cells", cells, CELLS)):
             if value not in allowed:
                 raise ValueError(f"LocalVolumeRoIExtractor: {name} must be one of {allowed}, got {value!r}")
         if not float(min_speed) >= 0.0:
             raise ValueError(f"LocalVolumeRoIExtractor: min_speed must be >= 0 (m/s), got {min_speed!r}")
-        self.motion, self.axes, self.min_speed = motion, axes, float(min_speed)
+        if not isinstance(with_static, bool):
+            raise ValueError(f"LocalVolumeRoIExtractor: with_static must be True or False, got {with_static!r}")
+        self.motion, self.axes, self.min_speed, self.with_static = motion, axes, float(min_speed), with_static
         xs = _axis_centres(*xy_range, cell_size, cells)
         zs = _axis_centres(*z_range, cell_size, cells)
         gz, gy, gx = torch.meshgrid(zs, xs, xs, indexing="ij")
@@ -103,6 +111,10 @@ class LocalVolumeRoIExtractor(nn.Module):
     @property
     def num_points(self) -> int:
         return self.offsets.shape[0]
+
+    def out_channels(self, context_channels: int) -> int:
+        """Channels of a volume sampled from a frustum of ``context_channels``."""
+        return context_channels * (2 if self.with_static else 1)
 
     def grid_yaw(self, boxes: torch.Tensor, cam2ref: torch.Tensor | None = None) -> torch.Tensor | None:
         """Heading (R,) of each box's grid axes in the reference frame, or None for ``axes='ego'``
@@ -144,15 +156,14 @@ class LocalVolumeRoIExtractor(nn.Module):
             motion: this call's object motion instead of the extractor's own (``DORT.train_motion``).
 
         Returns:
-            volumes: (R, T, C, Z, Y, X) features.
-            valid: (R, T, Z, Y, X) bool, the point is seen by at least one camera.
+            volumes: (R, T, C, Z, Y, X) features (2C channels with ``with_static``).
+            valid: (R, T, Z, Y, X) bool, the point is seen by at least one camera (under ``motion``).
         """
         depth, context = frustum["depth"], frustum["context"]
-        B, T, N, D, h, w = depth.shape
-        C = context.shape[3]
-        R, P = boxes.shape[0], self.num_points
+        T, C = depth.shape[1], context.shape[3]
+        R = boxes.shape[0]
         if R == 0:
-            return context.new_zeros(0, T, C, *self.grid_shape), torch.zeros(
+            return context.new_zeros(0, T, self.out_channels(C), *self.grid_shape), torch.zeros(
                 0, T, *self.grid_shape, dtype=torch.bool, device=context.device)
         velocity = self._velocity(boxes, gt_velocity, motion or self.motion)
         points = self.grid_points(boxes, batch["cam2ref"][batch_idx, 0])            # (R, P, 3)
@@ -160,29 +171,47 @@ class LocalVolumeRoIExtractor(nn.Module):
         # Constant velocity: the object sat at p - v * Δt in the current reference frame.
         moved = points[:, None] - dt[:, :, None, None] * torch.cat(
             [velocity, velocity.new_zeros(R, 1)], -1)[:, None, None]               # (R, T, P, 3)
+        frames = torch.arange(T, device=boxes.device)
+        volume, valid = self._pool(moved, frames, batch_idx, frustum, batch, depth_bins, stride)
+        if self.with_static:
+            # The current frame needs no warp: its static volume is the one just sampled.
+            static = volume[:, :1]
+            if T > 1:
+                past, _ = self._pool(points[:, None].expand(R, T - 1, -1, -1), frames[1:], batch_idx, frustum,
+                                     batch, depth_bins, stride)
+                static = torch.cat([static, past], dim=1)
+            volume = torch.cat([volume, static], dim=2)
+        return volume, valid
 
+    def _pool(self, points, frames, batch_idx, frustum, batch, depth_bins, stride):
+        """The frustum pooled at ``points`` (R, F, P, 3) (current reference frame), point row f in
+        frame ``frames[f]``: volumes (R, F, C, Z, Y, X) and valid (R, F, Z, Y, X)."""
+        depth, context = frustum["depth"], frustum["context"]
+        B, T, N, D, h, w = depth.shape
+        C = context.shape[3]
+        R, F, P = points.shape[:3]
         # Camera n of frame t -> current reference frame, then pixels of the network's image.
-        cam2cur = batch["ref2cur"].to(boxes)[:, :, None] @ batch["cam2ref"].to(boxes)  # (B, T, N, 4, 4)
-        uv, z, in_front = project_points(moved[:, :, None], batch["intrinsics"].to(boxes)[batch_idx],
-                                         cam2cur[batch_idx], batch["ida"].to(boxes)[batch_idx])
-        # (R, T, N, P, 2) pixels and (R, T, N, P) depths -> feature-cell coordinates (centres at integers)
+        cam2cur = (batch["ref2cur"].to(points)[:, :, None] @ batch["cam2ref"].to(points))[:, frames]  # (B, F, N, 4, 4)
+        uv, z, in_front = project_points(points[:, :, None], batch["intrinsics"].to(points)[batch_idx][:, frames],
+                                         cam2cur[batch_idx], batch["ida"].to(points)[batch_idx][:, frames])
+        # (R, F, N, P, 2) pixels and (R, F, N, P) depths -> feature-cell coordinates (centres at integers)
         u = uv[..., 0] / stride - 0.5
         v = uv[..., 1] / stride - 0.5
         dmin, _, step = depth_bins
         d = (z - dmin) / step - 0.5
         visible = in_front & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1) & (d >= 0) & (d <= D - 1)
 
-        # (point, camera) pairs in the order of the points, (r, t, p), each point's cameras together:
+        # (point, camera) pairs in the order of the points, (r, f, p), each point's cameras together:
         # a point's volume cell is the mean of its cameras' samples, one bag of the pooling.
-        r, t, p, n = visible.permute(0, 1, 3, 2).nonzero(as_tuple=True)
-        view = (batch_idx[r] * T + t) * N + n
-        coords = torch.stack([u[r, t, n, p], v[r, t, n, p], d[r, t, n, p]], -1)
-        slot = (r * T + t) * P + p
+        r, f, p, n = visible.permute(0, 1, 3, 2).nonzero(as_tuple=True)
+        view = (batch_idx[r] * T + frames[f]) * N + n
+        coords = torch.stack([u[r, f, n, p], v[r, f, n, p], d[r, f, n, p]], -1)
+        slot = (r * F + f) * P + p
         count = visible.sum(2).reshape(-1)                                           # cameras per point
         volume = pool_lifted_frustum(depth.reshape(B * T * N, D, h, w), context.reshape(B * T * N, C, h, w),
-                                     view, coords, slot, R * T * P, 1.0 / count[slot].to(coords))
-        volume = volume.reshape(R, T, *self.grid_shape, C).permute(0, 1, 5, 2, 3, 4).contiguous()
-        valid = (count > 0).reshape(R, T, *self.grid_shape)
+                                     view, coords, slot, R * F * P, 1.0 / count[slot].to(coords))
+        volume = volume.reshape(R, F, *self.grid_shape, C).permute(0, 1, 5, 2, 3, 4).contiguous()
+        valid = (count > 0).reshape(R, F, *self.grid_shape)
         return volume, valid
 
     def _velocity(self, boxes, gt_velocity, motion: str):
