@@ -330,7 +330,10 @@ def test_with_static_gives_refinenet_both_warps_of_each_frame(device, to_device)
     batch = to_device(tiny_batch(2))
     seen = []
     original = model.refine_head.refine_once
-    model.refine_head.refine_once = lambda b, volumes, *a, **kw: (seen.append(volumes.shape), original(b, volumes, *a, **kw))[1]
+    def recording(boxes, volumes, *args, **kwargs):
+        seen.append(volumes.shape)
+        return original(boxes, volumes, *args, **kwargs)
+    model.refine_head.refine_once = recording
     losses = model.loss(batch)
     assert losses["num_matched"] > 0 and seen and all(shape[2] == 2 * C for shape in seen)
     losses["loss_refine"].backward()
