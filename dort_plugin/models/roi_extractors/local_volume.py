@@ -172,15 +172,14 @@ class LocalVolumeRoIExtractor(nn.Module):
         moved = points[:, None] - dt[:, :, None, None] * torch.cat(
             [velocity, velocity.new_zeros(R, 1)], -1)[:, None, None]               # (R, T, P, 3)
         frames = torch.arange(T, device=boxes.device)
+        if self.with_static:
+            # The past frames once more, unmoved (one pooling for both); the current frame needs no warp.
+            moved = torch.cat([moved, points[:, None].expand(R, T - 1, -1, -1)], dim=1)
+            frames = torch.cat([frames, frames[1:]])
         volume, valid = self._pool(moved, frames, batch_idx, frustum, batch, depth_bins, stride)
         if self.with_static:
-            # The current frame needs no warp: its static volume is the one just sampled.
-            static = volume[:, :1]
-            if T > 1:
-                past, _ = self._pool(points[:, None].expand(R, T - 1, -1, -1), frames[1:], batch_idx, frustum,
-                                     batch, depth_bins, stride)
-                static = torch.cat([static, past], dim=1)
-            volume = torch.cat([volume, static], dim=2)
+            static = torch.cat([volume[:, :1], volume[:, T:]], dim=1)
+            volume, valid = torch.cat([volume[:, :T], static], dim=2), valid[:, :T]
         return volume, valid
 
     def _pool(self, points, frames, batch_idx, frustum, batch, depth_bins, stride):
