@@ -115,10 +115,8 @@ class DORT(BaseDetector):
         if "in_channels" not in refine_head:
             lifting = self.view_transformer if self.view_transformer is not None else \
                 self.proposal_detector.view_transformer
-            channels = lifting.context_channels
-            # An extractor may stack more than one volume per frame (with_static); others sample C.
-            out_channels = getattr(self.roi_extractor, "out_channels", None)
-            refine_head["in_channels"] = out_channels(channels) if out_channels else channels
+            # The extractor may stack more than one volume per frame (with_static).
+            refine_head["in_channels"] = self.roi_extractor.out_channels(lifting.context_channels)
         refine_head.setdefault("spatial_size", self.roi_extractor.grid_shape[1:])
         if (coarse_grid is None) != (not refine_head.get("coarse_iters", 0)):
             raise ValueError("DORT: coarse_grid and refine_head.coarse_iters > 0 go together (got coarse_grid="
