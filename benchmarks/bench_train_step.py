@@ -218,15 +218,17 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
 
 
 def apply_levers(cfg: Config, baseline: bool) -> Config:
-    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, and
-    the images normalised in the loader's worker, not in the model (PGD's depth targets come back
-    in :func:`build_config`)."""
+    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, the
+    images normalised in the loader's worker, not in the model, and the depth targets per pixel,
+    not per feature cell (PGD's depth targets come back in :func:`build_config`)."""
     if baseline:
         for t in cfg.train_dataloader.dataset.pipeline:
             if t["type"] == "LoadMultiViewImages":
                 t["with_images"] = True
             if t["type"] == "NormalizeMultiViewImages":
                 t["in_model"] = False
+            if t["type"] == "PointsToDepthTargets":
+                t["downsample"] = 1
     return cfg
 
 

@@ -364,6 +364,55 @@ def test_depth_targets_follow_augmentation(scene, seed):
     assert hits >= 10
 
 
+def test_downsampled_depth_targets_are_the_min_pooled_per_pixel_map(synthetic_root):
+    """downsample=s keeps each s x s patch's nearest point: the per-pixel map min-pooled, bit for bit,
+    so the depth loss's one-hot targets are the same either way."""
+    from dort_plugin.datasets.nuscenes_dataset import NuScenesDataset
+    from dort_plugin.models.view_transformers import depth_targets
+
+    def samples(downsample):
+        pipeline = [dict(type="LoadMultiViewImages"), dict(type="LoadAnnotations3D"),
+                    dict(type="ImageAug3D", final_dim=(96, 160), resize_lim=(0.8, 1.2), rot_lim=(-5, 5),
+                         rand_flip=True), dict(type="BEVAug3D", **TRAIN_BDA),
+                    dict(type="PointsToDepthTargets", downsample=downsample)]
+        ds = NuScenesDataset(synthetic_root, synthetic_version(synthetic_root), "all", num_frames=2,
+                             pipeline=pipeline)
+        out = []
+        for i in (0, 5):
+            np.random.seed(i)
+            out.append(ds[i]["depth_gt"])
+        return out
+
+    for full, pooled in zip(samples(1), samples(16)):
+        assert full.shape == (2, 6, 96, 160) and pooled.shape == (2, 6, 6, 10) and pooled.dtype == np.float32
+        patches = full.reshape(2, 6, 6, 16, 10, 16).swapaxes(3, 4).reshape(2, 6, 6, 10, 256)
+        nearest = np.where(patches > 0, patches, np.inf).min(-1)
+        expected = np.where(np.isfinite(nearest), nearest, 0.0).astype(np.float32)
+        np.testing.assert_array_equal(pooled, expected)
+        assert (pooled > 0).mean() > 0.2      # the lidar reaches many cells: the check compares values
+        dbound = (1.0, 60.0, 0.5)
+        assert torch.equal(depth_targets(torch.from_numpy(full).flatten(0, 1), 16, dbound),
+                           depth_targets(torch.from_numpy(pooled).flatten(0, 1), 1, dbound))
+
+
+def test_depth_targets_downsample_must_divide_the_image(scene):
+    root, frames, valid = scene
+    for bad in (0, 2.0, True):
+        with pytest.raises(ValueError, match="downsample must be an integer"):
+            PointsToDepthTargets(downsample=bad)
+    with pytest.raises(ValueError, match=r"downsample=7.*'tok0'.*96x160, not a multiple of 7"):
+        PointsToDepthTargets(data_root=str(root), downsample=7)(load(root, frames, valid))
+    # The hand test's points (pixel (48, 83) at 10 m, a farther one on it): cell (48 // 16, 83 // 16).
+    cam = frames[0]["cams"]["CAM_FRONT"]
+    cam_pts = np.array([[0.3, 0.2, 10.0], [0.45, 0.3, 15.0]])
+    write_points(root / frames[0]["lidar"]["path"], cam_pts @ cam["cam2ref"][:3, :3].T + cam["cam2ref"][:3, 3])
+    write_points(root / frames[1]["lidar"]["path"], cam_pts[:0])
+    out = PointsToDepthTargets(data_root=str(root), downsample=16)(load(root, frames, valid))
+    assert out["depth_gt"].shape == (2, 6, 6, 10)
+    assert out["depth_gt"][0, CAMERAS.index("CAM_FRONT"), 3, 5] == pytest.approx(10.0, abs=1e-5)
+    assert np.count_nonzero(out["depth_gt"]) == 1
+
+
 def test_points_near_an_image_hold_every_point_the_exact_projection_keeps():
     """The cheap all-camera cull keeps a superset of what project_points keeps (and not much more)."""
     from dort_plugin.datasets.transforms.depth import _points_near_image

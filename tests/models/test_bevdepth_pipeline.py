@@ -22,8 +22,7 @@ GRID = (-32.0, 32.0, 0.8)  # BEV grid of the model
 FINE = (-32.0, 32.0, 0.4)  # BEV grid of the geometry check
 
 
-@pytest.fixture(scope="module")
-def batch(synthetic_root):
+def pipeline_batch(synthetic_root, depth_downsample: int = 1):
     """Two samples of two frames, images shrunk (padded, whole field of view kept), flipped and
     rotated; BEV rotated, scaled and flipped."""
     root = str(synthetic_root)
@@ -32,11 +31,16 @@ def batch(synthetic_root):
                      rot_lim=(-5.0, 5.0), rand_flip=True, is_train=True),
                 dict(type="BEVAug3D", rot_lim=(-30.0, 30.0), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
                      flip_dy_ratio=0.5),
-                dict(type="PointsToDepthTargets", data_root=root), dict(type="NormalizeMultiViewImages"),
-                dict(type="PackDetInputs")]
+                dict(type="PointsToDepthTargets", data_root=root, downsample=depth_downsample),
+                dict(type="NormalizeMultiViewImages"), dict(type="PackDetInputs")]
     np.random.seed(0)  # the augmentations draw from numpy's global generator
     dataset = NuScenesDataset(root, "v1.0-trainval", "train", num_frames=2, pipeline=pipeline)
     return collate([dataset[i] for i in (2, 9)])
+
+
+@pytest.fixture(scope="module")
+def batch(synthetic_root):
+    return pipeline_batch(synthetic_root)
 
 
 def footprint_mask(boxes: torch.Tensor, margin: float) -> torch.Tensor:
@@ -89,3 +93,17 @@ def test_temporal_model_trains_and_predicts_on_pipeline_batches(batch, device, t
     out = model.eval()(batch, mode="predict")
     assert len(out) == 2 and all(o["boxes"].shape[1] == 9 for o in out)
     assert not math.isnan(float(out[0]["scores"].sum()))
+
+
+def test_depth_targets_pooled_in_the_loader_give_the_same_losses(synthetic_root, batch, device, to_device):
+    """PointsToDepthTargets(downsample=16), the depth net's stride: the loader hands over 256 times
+    fewer depth pixels and every loss of a BEVDepth step is the same, bit for bit."""
+    pooled = pipeline_batch(synthetic_root, depth_downsample=16)
+    assert pooled["depth_gt"].shape == (*batch["depth_gt"].shape[:3], 7, 12)
+    assert (pooled["depth_gt"] > 0).float().mean() > 0.2
+    torch.manual_seed(0)
+    model = MODELS.build(tiny_cfg(2)).to(device)
+    per_pixel, per_cell = model.loss(to_device(batch)), model.loss(to_device(pooled))
+    assert per_pixel["loss_depth"] > 0
+    for key, value in per_pixel.items():
+        assert torch.equal(value, per_cell[key]), key

@@ -86,7 +86,7 @@ def test_ego_motion_alignment_shifts_bev_by_the_motion(device):
 
 
 def test_bad_stride_rejected():
-    with pytest.raises(ValueError, match="multiple of the stride"):
+    with pytest.raises(ValueError, match=r"depth_gt is 15x32: expected the image size 16x32"):
         make_vt().loss(torch.rand(1, 8, 2, 4), torch.zeros(1, 15, 32))
 
 

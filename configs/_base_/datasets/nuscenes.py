@@ -21,7 +21,9 @@ train_pipeline = [
          rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),
     dict(type='BEVAug3D', rot_lim=(-22.5, 22.5), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
          flip_dy_ratio=0.5, is_train=True),
-    dict(type='PointsToDepthTargets'),
+    # Nearest lidar point per 16 x 16 patch: the depth net's stride (the targets the depth loss
+    # min-pools to, s^2 fewer pixels through the loader; 1 keeps the per-pixel map).
+    dict(type='PointsToDepthTargets', downsample=16),
     dict(type='NormalizeMultiViewImages', in_model=True),
     dict(type='PackDetInputs'),
 ]

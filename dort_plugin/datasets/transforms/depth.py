@@ -24,22 +24,28 @@ def load_lidar_points(path: str, token) -> np.ndarray:
     return raw.reshape(-1, POINT_DIMS)
 
 
-def depth_map(uv: np.ndarray, depth: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Sparse depth image (H, W) float32: the nearest point per pixel, 0 where there is none.
+def depth_map(uv: np.ndarray, depth: np.ndarray, height: int, width: int, downsample: int = 1) -> np.ndarray:
+    """Sparse depth image (H / s, W / s) float32: the nearest point per ``s x s`` patch of pixels
+    (per pixel for ``s = 1``), 0 where there is none.
 
     Args:
         uv: (P, 2) pixel coordinates of points already inside the image.
         depth: (P,) their depths.
+        height, width: the image size, multiples of ``downsample``.
+        downsample: patch size ``s``. The nearest depth of a patch is the minimum of its pixels'
+            nearest depths, so this equals min-pooling the ``s = 1`` map over the patches (as
+            ``depth_loss`` does), bit for bit: rounding to float32 keeps the order.
     """
-    out = np.zeros((height, width), dtype=np.float32)
-    cols = np.floor(uv[:, 0]).astype(np.int64)
-    rows = np.floor(uv[:, 1]).astype(np.int64)
-    pixel = rows * width + cols
-    order = np.lexsort((depth, pixel))  # by pixel, nearest first within a pixel
-    pixel, depth = pixel[order], depth[order]
-    first = np.ones(len(pixel), dtype=bool)
-    first[1:] = pixel[1:] != pixel[:-1]
-    out.reshape(-1)[pixel[first]] = depth[first]
+    h, w = height // downsample, width // downsample
+    out = np.zeros((h, w), dtype=np.float32)
+    cols = np.floor(uv[:, 0]).astype(np.int64) // downsample
+    rows = np.floor(uv[:, 1]).astype(np.int64) // downsample
+    cell = rows * w + cols
+    order = np.lexsort((depth, cell))  # by cell, nearest first within a cell
+    cell, depth = cell[order], depth[order]
+    first = np.ones(len(cell), dtype=bool)
+    first[1:] = cell[1:] != cell[:-1]
+    out.reshape(-1)[cell[first]] = depth[first]
     return out
 
 
@@ -71,29 +77,43 @@ def _points_near_image(xyz: np.ndarray, K: np.ndarray, cam2ref: np.ndarray, ida:
 
 @TRANSFORMS.register_module()
 class PointsToDepthTargets:
-    """``depth_gt`` (T, N, H, W) float32: camera depth (metres) of each frame's lidar points.
+    """``depth_gt`` (T, N, H / s, W / s) float32: camera depth (metres) of each frame's lidar points.
 
     Each frame's key-frame points go lidar -> that frame's reference frame (the lidar's ego) ->
     ``bda`` -> camera via the augmented ``cam2ref``, then to pixels by ``ida @ K``; the nearest
     point wins a pixel. Must run after ``ImageAug3D`` (and after or before ``BEVAug3D``: the
     ``bda`` cancels out).
 
+    ``downsample=s`` keeps the nearest point of each ``s x s`` patch, as mmdet3d's BEVDet
+    ``PointToMultiViewDepth(downsample)`` does: at the depth net's stride that is the map the depth
+    loss min-pools to (``LSSViewTransformer.loss`` takes either), so the targets are the same
+    while the loader builds, and hands to the step, ``s^2`` times fewer pixels.
+
     Args:
         data_root: dataset root the info paths are relative to (default: ``results['data_root']``).
         min_depth: ignore points closer than this (metres; BEVDepth uses 1 m, the ego's body).
         max_depth: ignore points farther than this (``None``: no limit).
+        downsample: patch size ``s`` of the map (1: per pixel); the image size must be a multiple.
     """
 
-    def __init__(self, data_root: str | None = None, min_depth: float = 1.0, max_depth: float | None = None):
+    def __init__(self, data_root: str | None = None, min_depth: float = 1.0, max_depth: float | None = None,
+                 downsample: int = 1):
+        if isinstance(downsample, bool) or not isinstance(downsample, int) or downsample < 1:
+            raise ValueError(f"PointsToDepthTargets: downsample must be an integer >= 1, got {downsample!r}")
         self.data_root = data_root
         self.min_depth = float(min_depth)
         self.max_depth = max_depth
+        self.downsample = downsample
 
     def __call__(self, results: dict) -> dict:
         height, width = results["img_shape"]
+        s = self.downsample
+        if height % s or width % s:
+            raise ValueError(f"PointsToDepthTargets(downsample={s}): the augmented image of sample "
+                             f"{results['frames'][0].get('token')!r} is {height}x{width}, not a multiple of {s}")
         bda = results["bda"]
         frames = results["frames"]
-        out = np.zeros((len(frames), results["cam2ref"].shape[1], height, width), dtype=np.float32)
+        out = np.zeros((len(frames), results["cam2ref"].shape[1], height // s, width // s), dtype=np.float32)
         for t, info in enumerate(frames):
             path = info_field(info, "lidar", "path")
             lidar2ref = np.asarray(info_field(info, "lidar", "sensor2ego"), dtype=np.float64)
@@ -106,10 +126,10 @@ class PointsToDepthTargets:
                                                  image_size=(width, height), min_depth=self.min_depth)
                 if self.max_depth is not None:
                     mask &= depth <= self.max_depth
-                out[t, n] = depth_map(uv[mask], depth[mask], height, width)
+                out[t, n] = depth_map(uv[mask], depth[mask], height, width, s)
         results["depth_gt"] = out
         return results
 
     def __repr__(self):
         return (f"PointsToDepthTargets(data_root={self.data_root!r}, min_depth={self.min_depth}, "
-                f"max_depth={self.max_depth})")
+                f"max_depth={self.max_depth}, downsample={self.downsample})")

@@ -138,7 +138,20 @@ class LSSViewTransformer(nn.Module):
                           self.xbound, self.ybound, self.zbound)
 
     def loss(self, depth: torch.Tensor, depth_gt: torch.Tensor) -> torch.Tensor:
-        """BEVDepth depth loss. ``depth (..., D, h, w)``, ``depth_gt (..., H, W)`` -> scalar."""
+        """BEVDepth depth loss. ``depth (..., D, h, w)``, ``depth_gt (..., H, W)`` -> scalar.
+
+        ``depth_gt`` is per image pixel (``H = h * stride``), min-pooled here, or already pooled
+        to the feature cells by the loader (``H = h``: ``PointsToDepthTargets(downsample=stride)``).
+        """
         d, h, w = depth.shape[-3:]
-        return depth_loss(depth.reshape(-1, d, h, w), depth_gt.reshape(-1, *depth_gt.shape[-2:]),
-                          self.stride, self.dbound)
+        size = tuple(depth_gt.shape[-2:])
+        if size == (h * self.stride, w * self.stride):
+            pool = self.stride
+        elif size == (h, w):
+            pool = 1
+        else:
+            raise ValueError(
+                f"depth_gt is {size[0]}x{size[1]}: expected the image size {h * self.stride}x{w * self.stride} or the "
+                f"depth net's {h}x{w} cells (stride {self.stride}); PointsToDepthTargets(downsample=...) must be "
+                f"1 or {self.stride}")
+        return depth_loss(depth.reshape(-1, d, h, w), depth_gt.reshape(-1, *size), pool, self.dbound)
