@@ -56,6 +56,7 @@ from dort_plugin.engine.amp import amp_dtype  # noqa: E402
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
+from dort_plugin.models.backbones.resnet import ChannelsLastMaxPool2d  # noqa: E402
 from dort_plugin.models.refine_heads.recurrent_refine_head import RecurrentRefineHead  # noqa: E402
 from dort_plugin.models.roi_extractors.frustum_sampling import frustum_corners  # noqa: E402
 from dort_plugin.models.view_transformers import lss_view_transformer  # noqa: E402
@@ -261,8 +262,9 @@ def _strided_lift(depth, context):
 def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
     normalisation, the masked voxel pooling, the strided lift, loader workers at the default
-    priority, RefineNet on the concatenated cost volumes and the local volume's samples gathered
-    corner by corner, then averaged over cameras by ``index_add``."""
+    priority, RefineNet on the concatenated cost volumes, the local volume's samples gathered
+    corner by corner, then averaged over cameras by ``index_add``, and the ResNet stem's max pool
+    on the NCHW tensor."""
     if not baseline:
         yield
         return
@@ -271,7 +273,8 @@ def levers_off(baseline: bool):
             mock.patch("dort_plugin.engine.runner.lowest_priority", None), \
             mock.patch.object(LSSViewTransformer, "splat", _strided_splat), \
             mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost), \
-            mock.patch("dort_plugin.models.roi_extractors.local_volume.pool_lifted_frustum", _gathered_pool):
+            mock.patch("dort_plugin.models.roi_extractors.local_volume.pool_lifted_frustum", _gathered_pool), \
+            mock.patch.object(ChannelsLastMaxPool2d, "forward", torch.nn.MaxPool2d.forward):
         yield
 
 
@@ -350,12 +353,23 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
         residuals, log_sigma = head.net(cost_of(volumes, time_offsets))
         (residuals.sum() + log_sigma.sum()).backward()
 
+    stem = torch.relu(torch.randn(t * n, 16, max(h // 2, 1), max(w // 2, 1)))  # the stem's ReLU output
+    nchw_pool, stem_pool = torch.nn.MaxPool2d(3, 2, 1), ChannelsLastMaxPool2d(3, 2, 1)
+
+    def max_pool(module):
+        x = stem.clone().requires_grad_()
+        module(x).sum().backward()
+        with torch.no_grad():  # the past frame's pass
+            module(stem)
+
     cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
                                               lambda: pack(norm._normalise(img))),
              "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool)),
              "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(lift_frustum)),
              # RefineNet on the concatenated cost volumes against their parts (cost_volume.py)
-             "RefineNet, forward + backward": (lambda: refine(head.cost_volumes), lambda: refine(head.cost_parts))}
+             "RefineNet, forward + backward": (lambda: refine(head.cost_volumes), lambda: refine(head.cost_parts)),
+             # the stem's max pool, 12 images: one frame with gradients, one without
+             "stem max pool, 2 frames": (lambda: max_pool(nchw_pool), lambda: max_pool(stem_pool))}
     print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
     for name, (before, after) in cases.items():
         times = {before: [], after: []}

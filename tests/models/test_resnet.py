@@ -82,3 +82,29 @@ def test_frozen_stages_and_norm_eval(device):
     assert torch.equal(before, net.layer2[0].bn1.running_mean)
     net2 = ResNet(depth=18, base_channels=8, frozen_stages=0).to(device).train()
     assert not net2.bn1.training and net2.layer1[0].bn1.training
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_stem_pool_equals_nchw_max_pooling_values_and_gradients(dtype, device):
+    """The stem's pool (channels-last on the CPU) against nn.MaxPool2d on the NCHW tensor, on an
+    input full of ties (a few integer levels, half of it zero as after a ReLU): the same output,
+    layout and input gradient, bit for bit."""
+    from dort_plugin.models.backbones.resnet import ChannelsLastMaxPool2d
+    g = torch.Generator().manual_seed(0)
+    base = torch.randint(-2, 3, (3, 5, 17, 24), generator=g).clamp(min=0).to(dtype).to(device)
+    grad = torch.randn(3, 5, 9, 12, generator=g).to(dtype).to(device)
+    outs = []
+    for pool in (ChannelsLastMaxPool2d(3, 2, 1), torch.nn.MaxPool2d(3, 2, 1)):
+        x = base.clone().requires_grad_(True)
+        y = pool(x)
+        y.backward(grad)
+        outs.append((y.detach(), x.grad, y.is_contiguous()))
+    (y, gx, contiguous), (y_ref, gx_ref, _) = outs
+    assert contiguous and torch.equal(y, y_ref) and torch.equal(gx, gx_ref)
+    assert (gx_ref != 0).sum() < base.numel() // 2   # the ties decide where most gradients go
+    with torch.no_grad():                            # the past frames' and inference's path
+        assert torch.equal(ChannelsLastMaxPool2d(3, 2, 1)(base), y_ref)
+    dilated = ChannelsLastMaxPool2d(3, 1, 1, dilation=2)(base)  # an option it passes on to torch
+    assert torch.equal(dilated, torch.nn.MaxPool2d(3, 1, 1, dilation=2)(base))
+    model = ResNet(depth=18, base_channels=8).to(device)
+    assert isinstance(model.maxpool, ChannelsLastMaxPool2d)

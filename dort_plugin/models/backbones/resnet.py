@@ -11,9 +11,54 @@ from __future__ import annotations
 import warnings
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from dort_plugin.registry import MODELS
+
+
+class _ChannelsLastMaxPool(torch.autograd.Function):
+    """Max pooling of an NCHW tensor computed by the channels-last kernel; its backward is the
+    NCHW kernel's own (``max_pool2d_with_indices_backward``) on the same indices."""
+
+    @staticmethod
+    def forward(ctx, x, kernel_size, stride, padding):
+        y, indices = F.max_pool2d(x.contiguous(memory_format=torch.channels_last), kernel_size, stride, padding,
+                                  return_indices=True)
+        # Indices count within each (H, W) plane, whatever the memory layout.
+        indices = indices.contiguous()
+        ctx.save_for_backward(x, indices)
+        ctx.args = (kernel_size, stride, padding)
+        return y.contiguous()
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, indices = ctx.saved_tensors
+        kernel_size, stride, padding = ctx.args
+        grad_x = torch.ops.aten.max_pool2d_with_indices_backward(
+            grad.contiguous(), x, kernel_size, stride, padding, 1, False, indices)
+        return grad_x, None, None, None
+
+
+class ChannelsLastMaxPool2d(nn.MaxPool2d):
+    """``nn.MaxPool2d`` whose forward on a CPU NCHW tensor runs torch's channels-last kernel.
+
+    torch's CPU max pooling of an NCHW tensor is not vectorised over the channels: on the synthetic
+    BEVDepth stem ((12, 16, 112, 200), 2 threads) its forward takes 13-24 ms, the channels-last
+    kernel about 5 ms, conversions included. The backward stays the NCHW kernel's, on the same
+    indices: both kernels pick the same element of a tie, so the output and the input's gradient
+    are the same bit for bit (``tests/models/test_resnet.py``). Other devices, layouts and options
+    (dilation, ceil mode) pool as ``nn.MaxPool2d``.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if (x.device.type != "cpu" or x.dim() != 4 or not x.is_contiguous() or self.dilation != 1
+                or self.ceil_mode or self.return_indices):
+            return super().forward(x)
+        if not (torch.is_grad_enabled() and x.requires_grad):
+            return F.max_pool2d(x.contiguous(memory_format=torch.channels_last), self.kernel_size, self.stride,
+                                self.padding).contiguous()
+        return _ChannelsLastMaxPool.apply(x, self.kernel_size, self.stride, self.padding)
 
 
 class BasicBlock(nn.Module):
@@ -114,7 +159,7 @@ class ResNet(nn.Module):
             self.conv1 = nn.Conv2d(in_channels, base_channels, 7, 2, 3, bias=False)
             self.bn1 = nn.BatchNorm2d(base_channels)
             self.relu = nn.ReLU(inplace=True)
-            self.maxpool = nn.MaxPool2d(3, 2, 1)
+            self.maxpool = ChannelsLastMaxPool2d(3, 2, 1)
         self.out_channels = []
         for i in range(num_stages):
             planes = base_channels * 2 ** i
