@@ -153,7 +153,8 @@ class Measurement:
 
     def round(self, steps: int, gemm_size: int) -> None:
         trainer = self.trainer
-        prefetch = (trainer.loader.prefetch_factor or 0) if trainer.loader.num_workers else 0
+        # torch's prefetch_factor counts per worker
+        prefetch = (trainer.loader.prefetch_factor or 0) * trainer.loader.num_workers
         # The GEMM rate in the step's own precision: float32, or the autocast dtype.
         self.gemm.append(gemm_gflops(gemm_size, trainer.autocast or torch.float32))
         for held in [trainer.next_batch() for _ in range(steps)]:
