@@ -65,3 +65,52 @@ def test_dort_refines_jittered_matched_proposals_new_each_step_same_for_a_seed()
     assert not torch.equal(seen[0], seen[1])  # new noise every step
     assert torch.equal(seen[0], seen[2]) and torch.equal(first, again)  # the same seed, the same noise
     assert not torch.equal(first, second)
+
+
+def test_target_velocity_replaces_the_configured_share_with_noise_of_the_configured_spread(device):
+    jitter = TASK_UTILS.build(dict(type="ProposalJitter", target_velocity_prob=0.3, target_velocity_std=0.5))
+    boxes = torch.tensor([[10.0, -5.0, 1.0, 4.0, 2.0, 1.5, 0.3, 0.0, 0.0]], device=device).repeat(20000, 1)
+    targets = boxes.clone()
+    targets[:, 7:] = torch.tensor([8.0, -3.0], device=device)
+    torch.manual_seed(0)
+    out = jitter(boxes, targets)
+    assert torch.equal(out[:, :7], boxes[:, :7])  # only the velocity changes
+    replaced = (out[:, 7:] != 0).all(dim=1)
+    assert bool((replaced | (out[:, 7:] == 0).all(dim=1)).all())  # each box keeps both or neither
+    # A share of 0.3 (binomial SE 0.0032), around the target's velocity with std 0.5 per axis.
+    assert replaced.float().mean().item() == pytest.approx(0.3, abs=0.013)
+    delta = out[replaced, 7:] - targets[replaced, 7:]
+    assert delta.mean(dim=0).abs().max().item() < 4 * 0.5 / math.sqrt(int(replaced.sum()))
+    assert delta.std(dim=0).tolist() == pytest.approx([0.5, 0.5], rel=0.04)
+
+
+def test_target_velocity_needs_the_targets_and_a_probability():
+    boxes = torch.zeros(3, 9)
+    with pytest.raises(ValueError, match="needs the matched targets"):
+        TASK_UTILS.build(dict(type="ProposalJitter", target_velocity_prob=0.5))(boxes)
+    with pytest.raises(ValueError, match="target_velocity_prob"):
+        TASK_UTILS.build(dict(type="ProposalJitter", target_velocity_prob=1.5))
+    # Off (the default), the targets are not needed and nothing extra is drawn: the same noise as before.
+    torch.manual_seed(3)
+    plain = TASK_UTILS.build(dict(type="ProposalJitter", center_std=1.0))(boxes)
+    torch.manual_seed(3)
+    assert torch.equal(TASK_UTILS.build(dict(type="ProposalJitter", center_std=1.0))(boxes, boxes + 1), plain)
+
+
+def test_dort_refines_matched_proposals_with_their_targets_velocity():
+    torch.manual_seed(0)
+    model = MODELS.build(dort_cfg(source="noisy_gt", proposal_jitter=dict(
+        type="ProposalJitter", target_velocity_prob=1.0))).train()
+    batch = tiny_batch(2)
+    feats = model.extract_feat(batch)
+    assigned, seen = [], []
+    assign, forward = model.assign_targets, model.refine_head.forward
+    model.assign_targets = lambda b, *a: (assigned.append((b.clone(), *assign(b, *a))), assigned[-1][1:])[1]
+    model.refine_head.forward = lambda b, *a, **k: (seen.append(b.clone()), forward(b, *a, **k))[1]
+    model.loss(batch, feats)
+    proposals, targets, matched = assigned[0]
+    assert bool(matched.any())
+    # At std 0 the refined boxes are the matched proposals with their targets' velocity exactly.
+    assert torch.equal(seen[0][:, :7], proposals[matched, :7])
+    assert torch.equal(seen[0][:, 7:], targets[matched, 7:])
+    assert not torch.equal(proposals[matched, 7:], targets[matched, 7:])

@@ -336,7 +336,7 @@ class DORT(BaseDetector):
             boxes, batch_idx, targets = boxes[matched], batch_idx[matched], targets[matched]
             matched = matched[matched]
             if self.proposal_jitter is not None:
-                boxes = self.proposal_jitter(boxes)
+                boxes = self.proposal_jitter(boxes, targets)
         motion = self.train_motion or self.roi_extractor.motion
         gt_velocity = targets[:, 7:9] if motion == "gt" else None
         _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity, motion)
