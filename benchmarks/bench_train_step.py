@@ -18,7 +18,9 @@ Absolute times follow the machine's load; the ratios are measured in one run, ea
 interleaving the GEMM, the compute steps and the loader-fed iterations (medians over
 ``--repeats``), so a load that changes slowly affects all three alike. ``--baseline`` adds rows
 with the throughput levers of docs/results.md switched off, for before/after ratios in one run;
-a config's two rows alternate repeat by repeat.
+a config's two rows alternate repeat by repeat. Before the timings each trainer's loader runs one
+epoch: training workers persist, so their image cache (``LoadMultiViewImages(cache_mb=...)``) is
+full, as in every epoch of a training run but its first.
 
     OMP_NUM_THREADS=2 python benchmarks/bench_train_step.py [--repeats 5] [--baseline] [--amp]
     python benchmarks/bench_train_step.py --levers [--repeats 9]  # each lever alone, interleaved
@@ -52,6 +54,7 @@ sys.path.insert(0, str(REPO))
 
 from dort_plugin import demo  # noqa: E402
 from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E402
+from dort_plugin.datasets.transforms.formatting import uint8_channels_first  # noqa: E402
 from dort_plugin.engine.amp import amp_dtype  # noqa: E402
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
@@ -107,7 +110,7 @@ class Trainer:
 
     def next_batch(self) -> dict:
         """The loader's next batch, starting a new epoch when one ends (``self.restarted`` says so:
-        a new epoch starts a new worker, which no timing should include)."""
+        nothing is prefetched for a new epoch's first batch, which no timing should include)."""
         self.restarted = False
         try:
             return next(self._batches)
@@ -146,6 +149,10 @@ class Measurement:
 
     def __init__(self, trainer: Trainer):
         self.trainer = trainer
+        # One epoch first, as a training run has had after its first: the workers persist, so
+        # their image cache (LoadMultiViewImages(cache_mb=...)) is full when the timings start.
+        for _ in range(len(trainer.loader)):
+            trainer.next_batch()
         batch = trainer.next_batch()
         self.gflop = trainer.step_gflop(batch)
         trainer.step(batch)  # warm-up (allocator, lazy initialisation)
@@ -220,13 +227,15 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
 
 
 def apply_levers(cfg: Config, baseline: bool) -> Config:
-    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, the
-    images normalised in the loader's worker, not in the model, and the depth targets per pixel,
-    not per feature cell (PGD's depth targets come back in :func:`build_config`)."""
+    """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, and
+    decoded every time (no image cache), the images normalised in the loader's worker, not in the
+    model, and the depth targets per pixel, not per feature cell (PGD's depth targets come back in
+    :func:`build_config`)."""
     if baseline:
         for t in cfg.train_dataloader.dataset.pipeline:
             if t["type"] == "LoadMultiViewImages":
                 t["with_images"] = True
+                t["cache_mb"] = 0
             if t["type"] == "NormalizeMultiViewImages":
                 t["in_model"] = False
             if t["type"] == "PointsToDepthTargets":
@@ -238,6 +247,11 @@ def _plain_normalise(self, img):
     """``NormalizeMultiViewImages`` before the table lookup: the formula on the whole array."""
     img = img.astype(np.float32)
     return ((img[..., ::-1] if self.to_rgb else img) - self.mean) / self.std
+
+
+def _strided_channels_first(img):
+    """``uint8_channels_first`` before opencv's split: numpy's strided copy."""
+    return np.ascontiguousarray(np.moveaxis(img, -1, -3))
 
 
 def _masked_voxel_pool(points, feats, xbound, ybound, zbound):
@@ -264,8 +278,8 @@ def levers_off(baseline: bool):
     """With ``baseline``, the code paths the levers replaced (docs/results.md): the plain
     normalisation, the masked voxel pooling, the strided lift, loader workers at the default
     priority, RefineNet on the concatenated cost volumes, the local volume's samples gathered
-    corner by corner, then averaged over cameras by ``index_add``, and the ResNet stem's max pool
-    on the NCHW tensor."""
+    corner by corner, then averaged over cameras by ``index_add``, the ResNet stem's max pool on
+    the NCHW tensor, and the uint8 images made channels-first by numpy's strided copy."""
     if not baseline:
         yield
         return
@@ -275,7 +289,8 @@ def levers_off(baseline: bool):
             mock.patch.object(LSSViewTransformer, "splat", _strided_splat), \
             mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost), \
             mock.patch("dort_plugin.models.roi_extractors.local_volume.pool_lifted_frustum", _gathered_pool), \
-            mock.patch.object(ChannelsLastMaxPool2d, "forward", torch.nn.MaxPool2d.forward):
+            mock.patch.object(ChannelsLastMaxPool2d, "forward", torch.nn.MaxPool2d.forward), \
+            mock.patch("dort_plugin.datasets.transforms.formatting.uint8_channels_first", _strided_channels_first):
         yield
 
 
@@ -365,6 +380,8 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
 
     cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
                                               lambda: pack(norm._normalise(img))),
+             # the uint8 images of one sample made channels-first (normalised in the model)
+             "pack uint8, one sample": (lambda: _strided_channels_first(img), lambda: uint8_channels_first(img)),
              "voxel pooling, forward + backward": (lambda: pool(_masked_voxel_pool), lambda: pool(voxel_pool)),
              "lift, forward + backward": (lambda: lift(_strided_lift), lambda: lift(lift_frustum)),
              # RefineNet on the concatenated cost volumes against their parts (cost_volume.py)

@@ -24,7 +24,7 @@ model = dict(
 # synthetic base pipeline without PointsToDepthTargets; an iteration 0.270 -> 0.254 s on 2 cores,
 # docs/results.md). DORT on PGD trains a depth net on them and restores the base pipeline.
 pgd_train_pipeline = [
-    dict(type='LoadMultiViewImages'),
+    dict(type='LoadMultiViewImages', cache_mb=2048),  # as the base's train pipeline
     dict(type='LoadAnnotations3D', classes={{_base_.class_names}}),
     dict(type='ImageAug3D', final_dim={{_base_.final_dim}}, resize_lim=(0.88, 1.25), bot_pct_lim=(0.0, 0.0),
          rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),

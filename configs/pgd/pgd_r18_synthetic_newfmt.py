@@ -29,7 +29,7 @@ model.merge(dict(
 
 # PGD reads no depth targets (see ./pgd_r18_synthetic.py); DORT on PGD restores them.
 pgd_train_pipeline = [
-    dict(type=LoadMultiViewImages),
+    dict(type=LoadMultiViewImages, cache_mb=2048),  # as the base's train pipeline
     dict(type=LoadAnnotations3D, classes=class_names),
     dict(type=ImageAug3D, final_dim=final_dim, resize_lim=(0.88, 1.25), bot_pct_lim=(0.0, 0.0),
          rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),

@@ -78,13 +78,19 @@ class TrainLoop:
         runner = self.runner
         self._start = time.time()
         model = runner.wrapped_model()
-        while runner.epoch < self.max_epochs:
-            if self.run_epoch(model):
-                return
-            if self.val_interval and runner.epoch % self.val_interval == 0 and runner.cfg.get("val_dataloader"):
-                metrics = runner.test(runner.cfg["val_dataloader"], runner.cfg.get("val_evaluator"))
-                runner.log({"event": "val", "epoch": runner.epoch, "metrics": _scalars(metrics)})
-                model.train()
+        try:
+            while runner.epoch < self.max_epochs:
+                if self.run_epoch(model):
+                    return
+                if self.val_interval and runner.epoch % self.val_interval == 0 and runner.cfg.get("val_dataloader"):
+                    metrics = runner.test(runner.cfg["val_dataloader"], runner.cfg.get("val_evaluator"))
+                    runner.log({"event": "val", "epoch": runner.epoch, "metrics": _scalars(metrics)})
+                    model.train()
+        finally:
+            # The loader's persistent workers (and what they cache) end with the training, not
+            # whenever the loader object is collected: torch shuts them down with their iterator.
+            if getattr(self.dataloader, "_iterator", None) is not None:
+                self.dataloader._iterator = None
 
     def run_epoch(self, model) -> bool:
         """One epoch (or its remainder after a resume). Returns True when training must stop."""

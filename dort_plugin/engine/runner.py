@@ -147,9 +147,12 @@ class Runner:
         generator = torch.Generator().manual_seed(self.seed)
         # On the CPU the workers share the cores with the step's threads (see lowest_priority).
         worker_init = lowest_priority if num_workers and self.device.type == "cpu" else None
-        return DataLoader(dataset, batch_size=batch_size, sampler=SkipSampler(sampler),
+        # Training keeps its workers from one epoch to the next (no restart, and what a worker
+        # caches, e.g. LoadMultiViewImages(cache_mb=...), lasts); each index carries its epoch.
+        return DataLoader(dataset, batch_size=batch_size, sampler=SkipSampler(sampler, tag_epoch=train),
                           num_workers=num_workers, collate_fn=collate_fn, worker_init_fn=worker_init,
-                          generator=generator, pin_memory=self.device.type == "cuda")
+                          generator=generator, pin_memory=self.device.type == "cuda",
+                          persistent_workers=train and num_workers > 0)
 
     def wrapped_model(self):
         """The model as training calls it: wrapped in ``DistributedDataParallel`` under DDP."""

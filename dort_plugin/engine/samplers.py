@@ -18,21 +18,31 @@ def build_sampler(cfg: dict, dataset, seed: int, rank: int, world_size: int):
 
 
 class SkipSampler(Sampler):
-    """Forwards a sampler, dropping its first ``skip`` indices once (set before an epoch)."""
+    """Forwards a sampler, dropping its first ``skip`` indices once (set before an epoch).
 
-    def __init__(self, sampler):
+    With ``tag_epoch`` it yields ``(epoch, index)`` pairs, ``epoch`` from the last ``set_epoch``:
+    :class:`~dort_plugin.engine.seeding.SeededDataset` seeds each item by the epoch it comes with,
+    so persistent loader workers, whose copy of the dataset never sees ``set_epoch``, still draw
+    each epoch's own augmentations.
+    """
+
+    def __init__(self, sampler, tag_epoch: bool = False):
         self.sampler = sampler
         self.skip = 0
+        self.tag_epoch = bool(tag_epoch)
+        self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
         if hasattr(self.sampler, "set_epoch"):
             self.sampler.set_epoch(epoch)
 
     def __iter__(self):
         skip, self.skip = self.skip, 0
+        epoch = self.epoch
         for i, index in enumerate(self.sampler):
             if i >= skip:
-                yield index
+                yield (epoch, index) if self.tag_epoch else index
 
     def __len__(self):
         return len(self.sampler)

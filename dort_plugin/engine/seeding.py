@@ -4,7 +4,9 @@ Data augmentation draws from the global numpy / python / torch generators. If th
 on across samples, a run resumed at iteration k would see different augmentations than the
 uninterrupted run (worker processes restart, prefetching consumed draws). ``SeededDataset`` seeds
 the generators from ``(seed, epoch, index)`` around every ``__getitem__`` instead, so the sample
-is a pure function of those three numbers, in the main process or in any worker.
+is a pure function of those three numbers, in the main process or in any worker. The epoch comes
+with the index (``SkipSampler(tag_epoch=True)`` yields ``(epoch, index)``), so loader workers kept
+from one epoch to the next draw the new epoch's augmentations without being told.
 """
 from __future__ import annotations
 
@@ -54,8 +56,11 @@ class SeededDataset(Dataset):
             raise AttributeError(name)
         return getattr(self.dataset, name)
 
-    def __getitem__(self, index):
-        s = sample_seed(self.seed, self.epoch, int(index))
+    def __getitem__(self, key):
+        """``dataset[index]`` seeded by ``(seed, epoch, index)``; ``key`` is ``index`` (the epoch of
+        the last :meth:`set_epoch`) or an ``(epoch, index)`` pair."""
+        epoch, index = key if isinstance(key, tuple) else (self.epoch, key)
+        s = sample_seed(self.seed, int(epoch), int(index))
         py_state, np_state = random.getstate(), np.random.get_state()
         with torch.random.fork_rng(devices=[]):
             random.seed(s)

@@ -24,7 +24,9 @@ from dort_plugin.datasets.transforms import (
     bda_matrix,
     depth_map,
     ida_matrix,
+    loading,
 )
+from dort_plugin.datasets.transforms.formatting import uint8_channels_first
 from dort_plugin.registry import TRANSFORMS
 from dort_plugin.structures.transforms import invert_transform, make_transform, yaw_to_quaternion
 
@@ -452,6 +454,40 @@ def test_missing_lidar_names_file_and_sample(scene):
     root, frames, valid = scene
     with pytest.raises(FileNotFoundError, match=r"LIDAR_TOP/f0\.pcd\.bin.*tok0"):
         PointsToDepthTargets(data_root=str(root))(load(root, frames, valid))
+
+
+def test_image_cache_reads_each_file_once_up_to_its_limit(scene, monkeypatch):
+    root, frames, valid = scene
+    reads = []
+    real = loading.read_image
+    monkeypatch.setattr(loading, "read_image", lambda path, what: (reads.append(path), real(path, what))[1])
+    plain = LoadMultiViewImages(data_root=str(root))
+    nbytes = HEIGHT * WIDTH * 3
+    cached = LoadMultiViewImages(data_root=str(root), cache_mb=12.5 * nbytes / 2**20)  # room for 12 of 12
+    results = {"frames": frames, "frame_valid": valid, "sample_idx": 0}
+    first, second = cached(dict(results)), cached(dict(results))
+    assert len(reads) == 12 and len(set(reads)) == 12  # the second sample read nothing
+    expected = plain(dict(results))["img"]
+    for out in (first, second):
+        np.testing.assert_array_equal(out["img"], expected)
+        assert out["img"].flags.writeable  # a copy: the cached images themselves stay read-only
+    # A limit of 5 images keeps the first 5 and reads the other 7 every time.
+    small = LoadMultiViewImages(data_root=str(root), cache_mb=5.5 * nbytes / 2**20)
+    reads.clear()
+    small(dict(results)), small(dict(results))
+    assert len(reads) == 12 + 7 and small._cached_bytes == 5 * nbytes
+    with pytest.raises(ValueError, match="cache_mb"):
+        LoadMultiViewImages(cache_mb=-1)
+
+
+@pytest.mark.parametrize("shape", [(2, 6, 64, 112, 3), (1, 5, 7, 1), (3, 4, 4), (2, 9, 11, 4)])
+def test_uint8_channels_first_equals_numpys_transpose(shape):
+    img = np.random.default_rng(0).integers(0, 256, size=shape, dtype=np.uint8)
+    for src in (img, img[..., ::-1, :]):  # contiguous, and a view with negative strides
+        expected = np.ascontiguousarray(np.moveaxis(src, -1, -3))
+        out = uint8_channels_first(src)
+        assert out.flags.c_contiguous and out.dtype == np.uint8
+        np.testing.assert_array_equal(out, expected)
 
 
 def test_pack_and_collate_give_the_batch_layout(scene):

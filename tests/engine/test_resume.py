@@ -1,6 +1,7 @@
 """Killing a run mid-epoch and resuming gives the same final weights as an uninterrupted run."""
 import os
 
+import numpy as np
 import pytest
 import torch
 import toy_components  # noqa: F401  (registers the toy task; pytest puts this folder on sys.path)
@@ -99,3 +100,49 @@ def test_cpu_loader_workers_run_at_the_lowest_priority(tmp_path):
                                               dataset=dict(type="WorkerNiceness")), train=False)
         assert [int(b) for b in loader] == [expected, expected]
     assert os.nice(0) == parent
+
+
+class WorkerDraws(torch.utils.data.Dataset):
+    """Each sample is (the pid of the process that loads it, one draw of numpy's global generator)."""
+
+    def __len__(self):
+        return 4
+
+    def __getitem__(self, index):
+        return torch.tensor([float(os.getpid()), np.random.rand()], dtype=torch.float64)
+
+
+def test_training_workers_persist_and_draw_each_epochs_augmentations(tmp_path):
+    DATASETS.register_module(module=WorkerDraws, force=True)
+    runner = Runner(toy_cfg(tmp_path), progress=False)
+    draws = {}
+    for workers in (0, 1):
+        loader = runner.build_dataloader(dict(batch_size=2, num_workers=workers, dataset=dict(type="WorkerDraws"),
+                                              sampler=dict(type="DefaultSampler", shuffle=True)), train=True)
+        epochs = []
+        for epoch in (0, 1, 2):
+            loader.dataset.set_epoch(epoch)  # as TrainLoop.run_epoch does: the worker's copy never sees it
+            loader.sampler.set_epoch(epoch)
+            epochs.append(torch.cat(list(loader)))
+        draws[workers] = torch.stack(epochs)                                    # (epoch, sample, 2)
+        pids = draws[workers][..., 0]
+        if workers:  # one worker process served all three epochs
+            assert len(set(pids.flatten().tolist())) == 1 and pids[0, 0] != os.getpid()
+    # The same draws as in the main process, and new ones each epoch.
+    assert torch.equal(draws[0][..., 1], draws[1][..., 1])
+    assert not torch.equal(draws[1][0, :, 1], draws[1][1, :, 1])
+
+
+def test_a_run_with_a_persistent_worker_resumes_to_the_main_process_runs_weights(tmp_path):
+    Runner(toy_cfg(tmp_path / "full"), progress=False).train()
+    workers = dict(train_dataloader=dict(batch_size=2, num_workers=1, dataset=dict(type="ToyRegressionDataset"),
+                                         sampler=dict(type="DefaultSampler", shuffle=True)))
+    cut = toy_cfg(tmp_path / "cut", custom_hooks=[dict(type="InterruptAtIter", at=8)], **workers)
+    with pytest.raises(KeyboardInterrupt):
+        Runner(cut, progress=False).train()
+    resumed = Runner(toy_cfg(tmp_path / "cut", **workers), resume=True, progress=False)
+    resumed.train()
+    assert resumed.train_loop.dataloader._iterator is None  # its workers were shut down at the end
+    full, again = final_weights(tmp_path / "full"), final_weights(tmp_path / "cut")
+    for k in full:
+        assert torch.equal(full[k], again[k]), k

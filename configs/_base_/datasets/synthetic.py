@@ -9,8 +9,10 @@ _base_ = ['./nuscenes.py']
 data_root = 'data/synthetic'
 final_dim = (224, 400)
 
+# Training keeps the decoded images in memory (the 8 training scenes of a 10-scene set: about 0.26 GB;
+# 32 scenes: about 1 GB), so only the first epoch reads and decodes them.
 train_pipeline = [
-    dict(type='LoadMultiViewImages'),
+    dict(type='LoadMultiViewImages', cache_mb=2048),
     dict(type='LoadAnnotations3D', classes={{_base_.class_names}}),
     dict(type='ImageAug3D', final_dim=final_dim, resize_lim=(0.88, 1.25), bot_pct_lim=(0.0, 0.0),
          rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),

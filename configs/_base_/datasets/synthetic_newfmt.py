@@ -18,8 +18,9 @@ with read_base():
 data_root = 'data/synthetic'
 final_dim = (224, 400)
 
+# Training keeps the decoded images in memory (see ./synthetic.py).
 train_pipeline = [
-    dict(type=LoadMultiViewImages),
+    dict(type=LoadMultiViewImages, cache_mb=2048),
     dict(type=LoadAnnotations3D, classes=class_names),
     dict(type=ImageAug3D, final_dim=final_dim, resize_lim=(0.88, 1.25), bot_pct_lim=(0.0, 0.0),
          rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),

@@ -83,20 +83,38 @@ class LoadMultiViewImages:
     infos' ``width``/``height``): for a model that needs no pixels, e.g. DORT training on its
     detector's cached outputs.
 
+    ``cache_mb`` keeps decoded images in memory, up to that many megabytes per process (each loader
+    worker has its own; the runner keeps training workers from one epoch to the next), so later
+    epochs skip reading and decoding them. The images come out the same; past the limit the
+    others are decoded every time. For training sets that fit, e.g. the synthetic ones.
+
     Args:
         data_root: dataset root the info paths are relative to (default: ``results['data_root']``).
         cameras: camera names, in network order.
         with_images: read the images (default) or the geometry alone.
+        cache_mb: megabytes of decoded images kept per process (0: none).
     """
 
-    def __init__(self, data_root: str | None = None, cameras=CAMERAS, with_images: bool = True):
+    def __init__(self, data_root: str | None = None, cameras=CAMERAS, with_images: bool = True,
+                 cache_mb: float = 0):
+        if not float(cache_mb) >= 0:
+            raise ValueError(f"LoadMultiViewImages: cache_mb must be >= 0, got {cache_mb!r}")
         self.data_root = data_root
         self.cameras = tuple(cameras)
         self.with_images = bool(with_images)
+        self.cache_mb = float(cache_mb)
+        self._cache, self._cached_bytes = {}, 0
 
     def _read(self, results: dict, info: dict, cam: str) -> np.ndarray:
         path = resolve_path(results, info_field(info, "cams", cam, "path"), self.data_root)
-        return read_image(path, f"image of {cam} for sample {info.get('token')!r}")
+        img = self._cache.get(path)
+        if img is None:
+            img = read_image(path, f"image of {cam} for sample {info.get('token')!r}")
+            if self._cached_bytes + img.nbytes <= self.cache_mb * 2**20:
+                img.flags.writeable = False  # shared by every sample that shows it
+                self._cache[path] = img
+                self._cached_bytes += img.nbytes
+        return img
 
     def _image_shape(self, frames: list) -> tuple:
         """(H, W) the infos give the images (all cameras alike), without reading them."""
@@ -133,7 +151,7 @@ class LoadMultiViewImages:
 
     def __repr__(self):
         return (f"LoadMultiViewImages(data_root={self.data_root!r}, cameras={self.cameras}, "
-                f"with_images={self.with_images})")
+                f"with_images={self.with_images}, cache_mb={self.cache_mb})")
 
 
 @TRANSFORMS.register_module()
