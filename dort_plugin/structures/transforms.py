@@ -91,5 +91,7 @@ def apply_transform(t, points) -> np.ndarray:
     """Apply a 4x4 transform to points ``(..., 3)``."""
     points = np.asarray(points, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
-    return points @ t[:3, :3].T + t[:3, 3]
+    out = points @ t[:3, :3].T
+    out += t[:3, 3]  # in place: no second array of the points' size
+    return out
 

@@ -25,6 +25,7 @@ from dort_plugin.datasets.transforms import (
     depth_map,
     ida_matrix,
     loading,
+    warp_image,
 )
 from dort_plugin.datasets.transforms.formatting import uint8_channels_first
 from dort_plugin.registry import TRANSFORMS
@@ -212,6 +213,18 @@ def test_test_mode_image_augmentation_is_bevdepth_centre_crop(scene):
     crop_x = int((WIDTH * resize - 112) / 2)
     expected = np.array([[resize, 0, -crop_x], [0, resize, -crop_y], [0, 0, 1]])
     np.testing.assert_allclose(out["ida"][1, 4], expected)
+
+
+@pytest.mark.parametrize("channels", [3, 1])
+@pytest.mark.parametrize("resize", [0.7, 1.2])  # with and without the pre-shrink
+def test_warp_into_a_given_array_equals_the_returned_warp(channels, resize):
+    img = np.random.default_rng(1).integers(0, 256, size=(HEIGHT, WIDTH, channels), dtype=np.uint8)
+    a = ida_matrix(resize, (5, 3), True, 4.0, (48, 80))
+    expected = warp_image(img, a, (48, 80)).reshape(48, 80, channels)
+    out = np.full((2, 48, 80, channels), 9, dtype=np.uint8)
+    assert np.shares_memory(warp_image(img, a, (48, 80), out=out[1]), out[1])  # written in place
+    np.testing.assert_array_equal(out[1], expected)
+    assert (out[0] == 9).all()
 
 
 def test_ida_matrix_flip_and_rotation_by_hand():

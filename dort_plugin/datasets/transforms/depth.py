@@ -63,7 +63,11 @@ def _points_near_image(xyz: np.ndarray, K: np.ndarray, cam2ref: np.ndarray, ida:
     """
     proj = (ida @ K) @ np.linalg.inv(cam2ref)[:, :3, :]                 # (N, 3, 4)
     # (N, 3, P): each camera's u, v, z rows contiguous, so the tests below stream through memory.
-    pix = (proj[:, :, :3].reshape(-1, 3) @ xyz.T + proj[:, :, 3].reshape(-1, 1)).reshape(len(proj), 3, -1)
+    # The offset is added in place: no second (3N, P) array (on a fresh allocation its page faults
+    # cost more than the product).
+    pix = proj[:, :, :3].reshape(-1, 3) @ xyz.T
+    pix += proj[:, :, 3].reshape(-1, 1)
+    pix = pix.reshape(len(proj), 3, -1)
     near = []
     for u_pix, v_pix, z in pix:              # z: camera depth (the last rows of ida and K are 0, 0, 1)
         # Inside without dividing by z: -margin <= u / z < width + margin, for z > 0.

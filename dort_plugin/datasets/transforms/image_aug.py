@@ -39,11 +39,14 @@ def ida_matrix(resize: float, crop: tuple, flip: bool, rotate_deg: float, final_
     return rot_c @ flip_m @ scale_crop
 
 
-def warp_image(img: np.ndarray, ida: np.ndarray, final_dim: tuple) -> np.ndarray:
+def warp_image(img: np.ndarray, ida: np.ndarray, final_dim: tuple, out: np.ndarray | None = None) -> np.ndarray:
     """Resample ``img`` (H, W, C) so that output pixel ``ida @ p`` shows input pixel ``p``.
 
     Shrinking first goes through ``cv2.INTER_AREA`` (no aliasing); the rest of the map is applied
     by one bilinear affine warp. Pixels from outside the input are 0.
+
+    ``out``: a contiguous (fH, fW, C) array of ``img``'s dtype to write the result into (and return),
+    e.g. the slot of a batch of images, so the warp needs no array and no copy of its own.
     """
     fh, fw = final_dim
     h, w = img.shape[:2]
@@ -54,8 +57,12 @@ def warp_image(img: np.ndarray, ida: np.ndarray, final_dim: tuple) -> np.ndarray
         # cv2.resize maps pixel corners to pixel corners: x' = x * sw / w.
         ida = ida @ np.linalg.inv(np.diag([sw / w, sh / h, 1.0]))
     m = _INDEX_FROM_CORNER @ ida @ _CORNER_FROM_INDEX
-    return cv2.warpAffine(img, m[:2], (fw, fh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                          borderValue=0)
+    warped = cv2.warpAffine(img, m[:2], (fw, fh), dst=out, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                            borderValue=0)
+    if out is None or warped is out:
+        return warped
+    out[...] = warped.reshape(out.shape)  # opencv wrote elsewhere (e.g. one channel: it drops the axis)
+    return out
 
 
 @TRANSFORMS.register_module()
@@ -118,7 +125,7 @@ class ImageAug3D:
             a = self.sample_augmentation(height, width)
             for t in range(num_t):
                 if out is not None:
-                    out[t, n] = warp_image(imgs[t, n], a, self.final_dim).reshape(out.shape[2:])
+                    warp_image(imgs[t, n], a, self.final_dim, out=out[t, n])
                 ida[t, n] = a @ ida[t, n]
         if out is not None:
             results["img"] = out
