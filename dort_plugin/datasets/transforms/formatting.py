@@ -15,7 +15,7 @@ def _f32(x) -> torch.Tensor:
 def uint8_channels_first(img: np.ndarray) -> np.ndarray:
     """(..., H, W, C) uint8 -> a contiguous (..., C, H, W) copy, the same bytes as numpy's
     ``ascontiguousarray(moveaxis(img, -1, -3))``: opencv splits each image into the planes of the
-    output, about 10 times faster than numpy's strided copy (2.5 ms for a 2-frame sample)."""
+    output, about 6 times faster than numpy's strided copy (2.4 -> 0.4 ms for a 2-frame sample)."""
     *lead, h, w, c = img.shape
     out = np.empty((*lead, c, h, w), dtype=np.uint8)
     for src, dst in zip(img.reshape(-1, h, w, c), out.reshape(-1, c, h, w)):
