@@ -384,6 +384,41 @@ def test_train_motion_gt_trains_as_gt_and_evaluates_as_its_extractor():
     assert torch.equal(got[0]["boxes"], want[0]["boxes"])
 
 
+def test_train_gt_motion_prob_samples_the_true_warp_per_proposal():
+    """Scheduled sampling of the training warp: at probability 1 every matched proposal is warped
+    by its true motion (the loss and gradients of teacher forcing); at 0, the default, training
+    is the plain ``pred`` one and draws no random numbers; in between, some proposals are."""
+    torch.manual_seed(0)
+    noisy = dict(type="NoisyGTProposals", center_std=0.5, velocity_std=1.0, drop_rate=0.0, false_rate=0.0, seed=0)
+    models = {name: MODELS.build(dort_cfg(source="noisy_gt", noisy_gt=noisy, **kw)) for name, kw in (
+        ("forced", dict(train_motion="gt")), ("pred", {}), ("p0", dict(train_gt_motion_prob=0.0)),
+        ("p1", dict(train_gt_motion_prob=1.0)), ("half", dict(train_gt_motion_prob=0.5)))}
+    torch.nn.init.normal_(models["forced"].refine_head.net.out.weight, std=0.1)
+    state = copy.deepcopy(models["forced"].state_dict())
+    batch = tiny_batch(2)
+    assert batch["gt_boxes"][0][:, 7:9].abs().sum() > 0   # moving ground truth: the warps differ
+    got, rng_after = {}, {}
+    for name, model in models.items():
+        model.load_state_dict(state)
+        torch.manual_seed(1)
+        loss = model.loss(copy.deepcopy(batch))["loss_refine"]
+        rng_after[name] = torch.get_rng_state()
+        loss.backward()
+        got[name] = (loss.detach(), model.refine_head.net.out.weight.grad.clone())
+    for a, b in (("p1", "forced"), ("p0", "pred")):
+        assert torch.equal(got[a][0], got[b][0]) and torch.equal(got[a][1], got[b][1])
+    assert torch.equal(rng_after["p0"], rng_after["pred"])
+    assert not torch.equal(rng_after["half"], rng_after["pred"])
+    assert not torch.equal(got["forced"][0], got["pred"][0])
+    assert all(not torch.equal(got["half"][0], got[b][0]) for b in ("forced", "pred"))
+
+
+@pytest.mark.parametrize("prob", [-0.1, 1.5, float("nan")])
+def test_train_gt_motion_prob_is_checked(prob):
+    with pytest.raises(ValueError, match=r"train_gt_motion_prob must be in \[0, 1\]"):
+        MODELS.build(dort_cfg(train_gt_motion_prob=prob))
+
+
 def test_train_motion_must_be_a_motion():
     with pytest.raises(ValueError, match="train_motion must be None or one of"):
         MODELS.build(dort_cfg(train_motion="teacher"))

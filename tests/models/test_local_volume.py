@@ -181,6 +181,30 @@ def test_min_speed_warps_slower_predicted_motion_as_static(min_speed, lined_up, 
     assert static[0, 1, 1, 0, 2, 0].item() == pytest.approx(1.0, abs=1e-5)
 
 
+def test_gt_rows_warp_by_the_true_motion_and_the_other_rows_by_their_own(device):
+    # The setting above (the object at 4 m/s, the ego 3 m): two copies of the box whose predicted
+    # velocity is 0. The row in ``gt_rows`` is warped by its true 4 m/s (the past peak lined up,
+    # as ``motion='gt'`` does), the other by its own velocity (the peak 2 m behind, as ``pred``).
+    ref2cur = torch.eye(4).expand(1, 2, 4, 4).clone()
+    ref2cur[0, 1, 0, 3] = -3.0
+    depth, context = empty_frustum(2, device)
+    plant(depth, context, 0, 12, 7, 19.5)
+    plant(depth, context, 1, 12, 7, 20.5)
+    ex = LocalVolumeRoIExtractor(xy_range=(-2.5, 2.5), z_range=(-0.5, 0.5), cell_size=1.0).to(device)
+    frustum, batch = dict(depth=depth, context=context), make_batch(2, ref2cur, device=device)
+    boxes = box_at(19.5, 0.0, 1.5, vx=0.0, device=device).repeat(2, 1)
+    idx, gt_velocity = torch.zeros(2, dtype=torch.long, device=device), torch.tensor([[4.0, 0.0]] * 2, device=device)
+    rows = torch.tensor([True, False], device=device)
+    mixed, _ = ex(boxes, idx, frustum, batch, DBINS, STRIDE, gt_velocity=gt_velocity, gt_rows=rows)
+    gt, _ = ex(boxes, idx, frustum, batch, DBINS, STRIDE, gt_velocity=gt_velocity, motion="gt")
+    own, _ = ex(boxes, idx, frustum, batch, DBINS, STRIDE)
+    assert torch.equal(mixed[0], gt[0]) and torch.equal(mixed[1], own[1])
+    assert mixed[0, 1, 1, 0, 2, 2].item() == pytest.approx(1.0, abs=1e-5)   # lined up
+    assert mixed[1, 1, 1, 0, 2, 0].item() == pytest.approx(1.0, abs=1e-5)   # 2 m behind
+    with pytest.raises(ValueError, match="gt_rows needs gt_velocity"):
+        ex(boxes, idx, frustum, batch, DBINS, STRIDE, gt_rows=rows)
+
+
 @pytest.mark.parametrize("frames", [2, 3])
 def test_with_static_stacks_the_motion_warp_and_the_static_warp(frames, device):
     # The setting above (the object at 4 m/s, the ego 3 m per 0.5 s): channels 0..C-1 are the

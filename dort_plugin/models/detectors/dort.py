@@ -86,6 +86,11 @@ class DORT(BaseDetector):
             with ``roi_extractor.motion='pred'`` is teacher forcing: the matched training proposals'
             past frames are warped by their true velocity, so the net learns from aligned volumes,
             and evaluation warps by the velocity it predicts.
+        train_gt_motion_prob: scheduled sampling of the training warp (not in the paper): each
+            matched proposal of a step is warped by its target's velocity with this probability, in
+            every iteration, and by the training warp's motion otherwise (with ``'pred'``: its own
+            velocity); the targets stay the same. 0 (default) draws no random numbers; 1 is
+            ``train_motion='gt'``. Evaluation does not use it.
     """
 
     def __init__(self, proposal_detector: dict, roi_extractor: dict, refine_head: dict,
@@ -97,11 +102,15 @@ class DORT(BaseDetector):
                  proposal_jitter: dict | None = None,
                  depth_loss_weight: float = 1.0, proposal_checkpoint: str | None = None,
                  cache_detector_outputs: bool = False, cache_dir: str | None = None,
-                 coarse_grid: dict | None = None, train_motion: str | None = None):
+                 coarse_grid: dict | None = None, train_motion: str | None = None,
+                 train_gt_motion_prob: float = 0.0):
         super().__init__()
         if train_motion is not None and train_motion not in MOTIONS:
             raise ValueError(f"DORT: train_motion must be None or one of {MOTIONS}, got {train_motion!r}")
         self.train_motion = train_motion
+        if not 0.0 <= float(train_gt_motion_prob) <= 1.0:
+            raise ValueError(f"DORT: train_gt_motion_prob must be in [0, 1], got {train_gt_motion_prob!r}")
+        self.train_gt_motion_prob = float(train_gt_motion_prob)
         if proposal_source not in PROPOSAL_SOURCES:
             raise ValueError(f"DORT: proposal_source must be one of {PROPOSAL_SOURCES}, got {proposal_source!r}")
         if proposal_source != "detector" and noisy_gt is None:
@@ -296,7 +305,8 @@ class DORT(BaseDetector):
                 dict(batch, **{k: batch[k][:, :n] for k in per_frame if k in batch}))
 
     def refine(self, boxes: torch.Tensor, batch_idx: torch.Tensor, feats: dict, batch: dict,
-               gt_velocity: torch.Tensor | None = None, motion: str | None = None) -> tuple:
+               gt_velocity: torch.Tensor | None = None, motion: str | None = None,
+               gt_rows: torch.Tensor | None = None) -> tuple:
         """``num_iters`` refinements of flat boxes (R, 9) in the feature frame.
 
         Args:
@@ -304,6 +314,7 @@ class DORT(BaseDetector):
             feats: with ``dort_frustum`` (:meth:`extract_feat`).
             gt_velocity: (R, 2) for the RoI extractor's ``motion='gt'``.
             motion: the object motion of the warp, None: the RoI extractor's own.
+            gt_rows: (R,) bool, boxes warped by ``gt_velocity`` whatever the motion.
 
         Returns:
             the final boxes (R, 9) and the head's per-iteration dicts
@@ -315,7 +326,7 @@ class DORT(BaseDetector):
             if roi_extractor is None:
                 return None
             return lambda b: roi_extractor(b, batch_idx, frustum, batch, fr["depth_bins"], fr["stride"],
-                                           gt_velocity=gt_velocity, motion=motion)[0]
+                                           gt_velocity=gt_velocity, motion=motion, gt_rows=gt_rows)[0]
         # A volume turned to its camera (or heading) predicts residuals in its own axes.
         axes_of = None if self.roi_extractor.axes == "ego" else \
             (lambda b: self.roi_extractor.grid_yaw(b, batch["cam2ref"][batch_idx, 0]))  # noqa: E731
@@ -339,7 +350,12 @@ class DORT(BaseDetector):
                 boxes = self.proposal_jitter(boxes, targets)
         motion = self.train_motion or self.roi_extractor.motion
         gt_velocity = targets[:, 7:9] if motion == "gt" else None
-        _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity, motion)
+        gt_rows = None
+        if self.train_gt_motion_prob and bool(matched.any()):
+            # Scheduled sampling: these proposals see past volumes lined up by the true motion.
+            gt_rows = torch.rand(boxes.shape[0], device=boxes.device) < self.train_gt_motion_prob
+            gt_velocity = targets[:, 7:9]
+        _, iterations = self.refine(boxes, batch_idx, feats, batch, gt_velocity, motion, gt_rows)
         losses = self.refine_head.loss(iterations, targets, matched)
         losses["num_matched"] = num_matched
         fr = feats["dort_frustum"]

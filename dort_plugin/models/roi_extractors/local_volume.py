@@ -141,7 +141,8 @@ class LocalVolumeRoIExtractor(nn.Module):
 
     @float32
     def forward(self, boxes: torch.Tensor, batch_idx: torch.Tensor, frustum: dict, batch: dict,
-                depth_bins, stride: int, gt_velocity: torch.Tensor | None = None, motion: str | None = None):
+                depth_bins, stride: int, gt_velocity: torch.Tensor | None = None, motion: str | None = None,
+                gt_rows: torch.Tensor | None = None):
         """Local volumes of every box in every frame.
 
         Args:
@@ -154,6 +155,8 @@ class LocalVolumeRoIExtractor(nn.Module):
             stride: feature stride of the frustum w.r.t. the network's input image.
             gt_velocity: (R, 2) ground-truth velocities, required when ``motion='gt'``.
             motion: this call's object motion instead of the extractor's own (``DORT.train_motion``).
+            gt_rows: (R,) bool, boxes warped by ``gt_velocity`` whatever the motion
+                (``DORT.train_gt_motion_prob``); None: none.
 
         Returns:
             volumes: (R, T, C, Z, Y, X) features (2C channels with ``with_static``).
@@ -166,6 +169,10 @@ class LocalVolumeRoIExtractor(nn.Module):
             return context.new_zeros(0, T, self.out_channels(C), *self.grid_shape), torch.zeros(
                 0, T, *self.grid_shape, dtype=torch.bool, device=context.device)
         velocity = self._velocity(boxes, gt_velocity, motion or self.motion)
+        if gt_rows is not None:
+            if gt_velocity is None:
+                raise ValueError("LocalVolumeRoIExtractor: gt_rows needs gt_velocity (R, 2)")
+            velocity = torch.where(gt_rows[:, None], torch.nan_to_num(gt_velocity.to(boxes)), velocity)
         points = self.grid_points(boxes, batch["cam2ref"][batch_idx, 0])            # (R, P, 3)
         dt = batch["time_offsets"].to(boxes)[batch_idx]                            # (R, T)
         # Constant velocity: the object sat at p - v * Δt in the current reference frame.
