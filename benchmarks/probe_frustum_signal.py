@@ -9,7 +9,11 @@ BEVDepth-style checkpoint, with nothing trained:
    the frustum's depth range, the
    frustum's depth distribution at that feature cell against the depth of the box's visible face
    (centre depth minus half its smaller horizontal extent): median |error| of the most likely bin
-   and of the expected depth, the share within 1.5 m, and the median peak probability.
+   and of the expected depth, the share within 1.5 m, the median peak probability, and the
+   distribution's spread (its standard deviation) against the expected depth's error: a
+   calibrated distribution has |error| / spread around 1 or below. ``--depth-temperatures`` repeats
+   the spread and the calibration for the distribution DORT samples with
+   ``roi_extractor.depth_temperature`` τ (docs/results.md, "Lever 14").
 2. **Linear read-out of the error.** The current frame's local volume of each detector proposal
    matched to a ground truth (``DORT.assign_targets``), averaged over height and flattened, against the
    proposal's BEV centre error: a ridge regression fitted on the training split and scored on the
@@ -53,6 +57,7 @@ import torch
 
 from dort_plugin import demo
 from dort_plugin.engine.runner import Runner, move_to_device
+from dort_plugin.models.roi_extractors.local_volume import temper_depth
 
 
 def split_loader_config(cfg, split: str, root=None) -> dict:
@@ -80,10 +85,13 @@ def batches(runner, cfg, split: str, limit: int, root=None):
         yield move_to_device(batch, runner.device)
 
 
-def depth_at_objects(model, batch, feats) -> list:
-    """(mode error, expected-depth error, peak probability) per visible ground-truth box."""
+def depth_at_objects(model, batch, feats, temperatures=()) -> list:
+    """(mode error, expected-depth error, peak probability, spread) per visible ground-truth box,
+    then (expected-depth error, spread) of the distribution tempered by each of ``temperatures``."""
     fr = feats["dort_frustum"]
-    depth = fr["frustum"]["depth"][:, 0]                      # current frame (B, N, D, h, w)
+    depth = fr["frustum"]["depth"][:, :1]                     # current frame (B, 1, N, D, h, w)
+    tempered = [temper_depth(depth, t)[:, 0] for t in temperatures]
+    depth = depth[:, 0]
     dmin, dmax, step = fr["depth_bins"]
     centres = dmin + step * (torch.arange(depth.shape[2], dtype=depth.dtype) + 0.5)
     out = []
@@ -99,11 +107,22 @@ def depth_at_objects(model, batch, feats) -> list:
             h, w = depth.shape[-2:]
             seen = (p[:, 2] > dmin) & (p[:, 2] < dmax) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
             for k in seen.nonzero().flatten().tolist():
-                prob = depth[b, n, :, int(v[k]), int(u[k])]
                 face = p[k, 2] - 0.5 * torch.minimum(gt[k, 3], gt[k, 4])
-                out.append((float(centres[prob.argmax()] - face), float((prob * centres).sum() - face),
-                            float(prob.max())))
+                row = []
+                for i, d in enumerate([depth] + tempered):
+                    prob = d[b, n, :, int(v[k]), int(u[k])]
+                    mean = (prob * centres).sum()
+                    spread = (prob * (centres - mean) ** 2).sum().sqrt()
+                    row += ([float(centres[prob.argmax()] - face), float(mean - face), float(prob.max()),
+                             float(spread)] if i == 0 else [float(mean - face), float(spread)])
+                out.append(tuple(row))
     return out
+
+
+def depth_calibration(err: torch.Tensor, spread: torch.Tensor) -> dict:
+    """Median expected-depth |error| and spread (m), and the median of their ratio."""
+    return dict(expected_error_median=float(err.abs().median()), spread_median=float(spread.median()),
+                error_over_spread_median=float((err.abs() / spread.clamp(min=1e-6)).median()))
 
 
 MOTIONS = ("static", "pred", "gt")
@@ -281,6 +300,8 @@ def main() -> None:
     parser.add_argument("--work-dir", default="work_dirs/probe_frustum_signal")
     parser.add_argument("--temporal-steps", type=int, default=1000, help="fitting steps of probe 4")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of probe 4's fits")
+    parser.add_argument("--depth-temperatures", type=float, nargs="*", default=[2.0, 3.0],
+                        help="probe 1 also for the depth distribution tempered by these (depth_temperature)")
     parser.add_argument("--out", help="write the figures as JSON here")
     parser.add_argument("--smoke", action="store_true",
                         help="an untrained detector on a tiny generated dataset, to check that it runs")
@@ -319,7 +340,7 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
             for batch in batches(runner, cfg, split, limit):
                 feats = model.extract_feat(batch)
                 if split == "val":
-                    depth_rows += depth_at_objects(model, batch, feats)
+                    depth_rows += depth_at_objects(model, batch, feats, args.depth_temperatures)
                 parts.append(matched_volumes(model, batch, feats))
             if not parts:
                 raise SystemExit(f"probe_frustum_signal: the {split} split of {root} gave no batch")
@@ -331,11 +352,19 @@ def probe(args, fit_options: dict, cfg_options: dict) -> None:
         depth = dict(boxes=len(err), mode_error_median=float(err[:, 0].abs().median()),
                      expected_error_median=float(err[:, 1].abs().median()),
                      share_mode_within_1p5m=float((err[:, 0].abs() < 1.5).double().mean()),
-                     peak_probability_median=float(err[:, 2].median()))
+                     peak_probability_median=float(err[:, 2].median()),
+                     spread_median=float(err[:, 3].median()),
+                     error_over_spread_median=depth_calibration(err[:, 1], err[:, 3])["error_over_spread_median"],
+                     tempered={str(t): depth_calibration(err[:, 4 + 2 * i], err[:, 5 + 2 * i])
+                               for i, t in enumerate(args.depth_temperatures)})
         print(f"depth at {depth['boxes']} val objects: median |error| {depth['mode_error_median']:.2f} m (most "
               f"likely bin), {depth['expected_error_median']:.2f} m (expected depth); "
               f"{100 * depth['share_mode_within_1p5m']:.0f}% within 1.5 m; median peak probability "
-              f"{depth['peak_probability_median']:.2f}")
+              f"{depth['peak_probability_median']:.2f}; median spread {depth['spread_median']:.2f} m, "
+              f"|error| / spread {depth['error_over_spread_median']:.2f}")
+        for t, c in depth["tempered"].items():
+            print(f"  tempered, depth_temperature={t}: median |error| {c['expected_error_median']:.2f} m (expected "
+                  f"depth), spread {c['spread_median']:.2f} m, |error| / spread {c['error_over_spread_median']:.2f}")
     else:
         print("depth at val objects: skipped, no val ground-truth centre lies in a camera within the frustum's "
               "depth range")

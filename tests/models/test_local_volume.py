@@ -7,6 +7,7 @@ import torch.nn.functional as F
 
 from dort_plugin.models.roi_extractors import LocalVolumeRoIExtractor, sample_lifted_frustum
 from dort_plugin.models.roi_extractors.frustum_sampling import pool_lifted_frustum
+from dort_plugin.models.roi_extractors.local_volume import temper_depth
 
 STRIDE, H, W = 16, 224, 400
 h, w = H // STRIDE, W // STRIDE
@@ -294,3 +295,43 @@ def test_camera_axes_turn_the_grid_to_the_camera_that_sees_the_box(device):
         ex.grid_points(ahead)
     with pytest.raises(ValueError, match="axes"):
         LocalVolumeRoIExtractor(axes="camera_y")
+
+
+def test_depth_temperature_widens_the_sampled_depth_distribution(device):
+    # One pixel on the optical axis holds 0.8 of its depth mass at 19.5 m and 0.2 at 20.5 m (bins 18
+    # and 19). Sampled as it is, the cells at x = 19.5 and 20.5 m read 0.8 and 0.2; with τ = 2 they
+    # read sqrt(0.8) and sqrt(0.2) renormalised: 2/3 and 1/3.
+    depth, context = empty_frustum(1, device)
+    plant(depth, context, 0, 12, 7, 19.5)
+    depth[0, 0, 0, 18, 7, 12], depth[0, 0, 0, 19, 7, 12] = 0.8, 0.2
+    context[0, 0, 0, 1] = 1.0                              # every pixel has context, one has depth mass
+    frustum, batch = dict(depth=depth, context=context), make_batch(1, device=device)
+    box, idx = box_at(19.5, 0.0, 1.5, device=device), torch.tensor([0], device=device)
+    kw = dict(xy_range=(-1.5, 1.5), z_range=(-0.5, 0.5), cell_size=1.0)
+    sharp, _ = LocalVolumeRoIExtractor(**kw).to(device)(box, idx, frustum, batch, DBINS, STRIDE)
+    wide, _ = LocalVolumeRoIExtractor(depth_temperature=2.0, **kw).to(device)(box, idx, frustum, batch, DBINS,
+                                                                             STRIDE)
+    assert sharp[0, 0, 1, 0, 1, 1].item() == pytest.approx(0.8, abs=1e-5)
+    assert sharp[0, 0, 1, 0, 1, 2].item() == pytest.approx(0.2, abs=1e-5)
+    assert wide[0, 0, 1, 0, 1, 1].item() == pytest.approx(2 / 3, abs=1e-4)
+    assert wide[0, 0, 1, 0, 1, 2].item() == pytest.approx(1 / 3, abs=1e-4)
+    assert wide[0, 0, 1, 0, 1, 0].item() < 1e-5           # 18.5 m: a bin without mass stays (nearly) empty
+    # A box 8 m to the side samples only pixels without depth mass: they stay 0 (not 1 / D per bin).
+    aside, _ = LocalVolumeRoIExtractor(depth_temperature=2.0, **kw).to(device)(
+        box_at(19.5, 8.0, 1.5, device=device), idx, frustum, batch, DBINS, STRIDE)
+    assert aside.abs().max() == 0
+    for bad in (0.0, -1.0, float("inf"), float("nan"), True, "2"):
+        with pytest.raises(ValueError, match="depth_temperature must be a finite number > 0"):
+            LocalVolumeRoIExtractor(depth_temperature=bad)
+
+
+def test_temper_depth_is_the_renormalised_power_and_keeps_empty_cells_empty(device):
+    gen = torch.Generator().manual_seed(0)
+    depth = torch.rand(1, 2, 1, 5, 2, 3, generator=gen, dtype=torch.float64).softmax(dim=3).to(device)
+    depth[0, 1] = 0.0                                      # a missing frame: no depth mass
+    out = temper_depth(depth, 3.0)
+    power = depth ** (1 / 3)
+    expected = power / power.sum(dim=3, keepdim=True).clamp_min(1e-300)
+    assert torch.allclose(out[0, 0], expected[0, 0], atol=1e-12)
+    assert out[0, 1].abs().max() == 0
+    assert torch.allclose(temper_depth(depth, 1.0), depth, atol=1e-12)

@@ -13,7 +13,10 @@ estimate), ``'static'`` (zero: the assumption of BEVDet4D / BEVDepth) or ``'gt'`
 ground-truth velocity; an ablation). ``with_static=True`` (not in the paper) also samples each past
 frame under the static warp and stacks the two volumes along the channels (C -> 2C), so RefineNet
 sees where the object's motion puts it *and* where it was displaced to by that motion
-(docs/results.md, "Lever 9").
+(docs/results.md, "Lever 9"). ``depth_temperature`` > 1 (not in the paper) widens the frustum's
+depth distribution before sampling, ``softmax(log p / τ)`` along the bins (for a softmax ``p`` the
+detector's logits divided by τ): where the detector is confidently wrong about an object's depth,
+a wider distribution lets the frames' rays overlap at the true position.
 
 Grid: the paper uses 0.8 m cells over X, Z in [-5, 5] m and Y in [-4, 2] m in the axes of a camera
 (y down), i.e. z in [-2, 4] m in our z-up reference frame. ``axes`` chooses the horizontal axes:
@@ -71,6 +74,14 @@ def best_camera_yaw(centres: torch.Tensor, cam2ref: torch.Tensor) -> torch.Tenso
     return torch.atan2(chosen[:, 1], chosen[:, 0])
 
 
+def temper_depth(depth: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Depth distributions (B, T, N, D, h, w) raised to ``1 / temperature`` and renormalised over
+    the D bins, keeping each cell's total (0 for the empty cells of a missing frame)."""
+    total = depth.sum(dim=3, keepdim=True)
+    tempered = torch.softmax(depth.clamp_min(1e-12).log() / temperature, dim=3)
+    return tempered * total
+
+
 @MODELS.register_module()
 class LocalVolumeRoIExtractor(nn.Module):
     """Samples a local volume per box from each frame's frustum.
@@ -89,10 +100,13 @@ class LocalVolumeRoIExtractor(nn.Module):
         with_static: each frame's volume is ``[V_motion, V_static]`` (2C channels): the volume
             warped by ``motion`` and the one warped by the ego motion alone (for the current frame
             the same volume twice). Not in the paper.
+        depth_temperature: τ > 0 of the depth distribution sampled (module docstring); 1 samples the
+            frustum as it is. Not in the paper.
     """
 
     def __init__(self, xy_range=(-5.0, 5.0), z_range=(-2.0, 4.0), cell_size=0.8, axes="ego",
-                 cells="fit", motion="pred", min_speed: float = 0.0, with_static: bool = False):
+                 cells="fit", motion="pred", min_speed: float = 0.0, with_static: bool = False,
+                 depth_temperature: float = 1.0):
         super().__init__()
         for name, value, allowed in (("motion", motion, MOTIONS), ("axes", axes, AXES), ("cells", cells, CELLS)):
             if value not in allowed:
@@ -101,7 +115,12 @@ class LocalVolumeRoIExtractor(nn.Module):
             raise ValueError(f"LocalVolumeRoIExtractor: min_speed must be >= 0 (m/s), got {min_speed!r}")
         if not isinstance(with_static, bool):
             raise ValueError(f"LocalVolumeRoIExtractor: with_static must be True or False, got {with_static!r}")
+        finite_number = isinstance(depth_temperature, (int, float)) and not isinstance(depth_temperature, bool)
+        if not (finite_number and 0.0 < float(depth_temperature) < math.inf):
+            raise ValueError(f"LocalVolumeRoIExtractor: depth_temperature must be a finite number > 0, "
+                             f"got {depth_temperature!r}")
         self.motion, self.axes, self.min_speed, self.with_static = motion, axes, float(min_speed), with_static
+        self.depth_temperature = float(depth_temperature)
         xs = _axis_centres(*xy_range, cell_size, cells)
         zs = _axis_centres(*z_range, cell_size, cells)
         gz, gy, gx = torch.meshgrid(zs, xs, xs, indexing="ij")
@@ -183,6 +202,8 @@ class LocalVolumeRoIExtractor(nn.Module):
             # The past frames once more, unmoved (one pooling for both); the current frame needs no warp.
             moved = torch.cat([moved, points[:, None].expand(R, T - 1, -1, -1)], dim=1)
             frames = torch.cat([frames, frames[1:]])
+        if self.depth_temperature != 1.0:
+            frustum = dict(frustum, depth=temper_depth(depth, self.depth_temperature))
         volume, valid = self._pool(moved, frames, batch_idx, frustum, batch, depth_bins, stride)
         if self.with_static:
             static = torch.cat([volume[:, :1], volume[:, T:]], dim=1)
