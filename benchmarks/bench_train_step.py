@@ -54,6 +54,7 @@ sys.path.insert(0, str(REPO))
 
 from dort_plugin import demo  # noqa: E402
 from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E402
+from dort_plugin.datasets.transforms.depth import depth_map  # noqa: E402
 from dort_plugin.datasets.transforms.formatting import uint8_channels_first  # noqa: E402
 from dort_plugin.engine.amp import amp_dtype  # noqa: E402
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
@@ -254,6 +255,19 @@ def _strided_channels_first(img):
     return np.ascontiguousarray(np.moveaxis(img, -1, -3))
 
 
+def _sorted_depth_map(uv, depth, height, width, downsample=1):
+    """``depth_map`` before the unbuffered minimum: the points sorted by cell and depth."""
+    h, w = height // downsample, width // downsample
+    out = np.zeros((h, w), dtype=np.float32)
+    cell = (np.floor(uv[:, 1]).astype(np.int64) // downsample) * w + np.floor(uv[:, 0]).astype(np.int64) // downsample
+    order = np.lexsort((depth, cell))
+    cell, depth = cell[order], depth[order]
+    first = np.ones(len(cell), dtype=bool)
+    first[1:] = cell[1:] != cell[:-1]
+    out.reshape(-1)[cell[first]] = depth[first]
+    return out
+
+
 def _masked_voxel_pool(points, feats, xbound, ybound, zbound):
     """``voxel_pool`` before the dump cell: masked copies of the kept points and features."""
     b, p, c = feats.shape
@@ -279,7 +293,8 @@ def levers_off(baseline: bool):
     normalisation, the masked voxel pooling, the strided lift, loader workers at the default
     priority, RefineNet on the concatenated cost volumes, the local volume's samples gathered
     corner by corner, then averaged over cameras by ``index_add``, the ResNet stem's max pool on
-    the NCHW tensor, and the uint8 images made channels-first by numpy's strided copy."""
+    the NCHW tensor, the uint8 images made channels-first by numpy's strided copy, and the depth
+    targets' nearest point per cell found by sorting."""
     if not baseline:
         yield
         return
@@ -290,7 +305,8 @@ def levers_off(baseline: bool):
             mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost), \
             mock.patch("dort_plugin.models.roi_extractors.local_volume.pool_lifted_frustum", _gathered_pool), \
             mock.patch.object(ChannelsLastMaxPool2d, "forward", torch.nn.MaxPool2d.forward), \
-            mock.patch("dort_plugin.datasets.transforms.formatting.uint8_channels_first", _strided_channels_first):
+            mock.patch("dort_plugin.datasets.transforms.formatting.uint8_channels_first", _strided_channels_first), \
+            mock.patch("dort_plugin.datasets.transforms.depth.depth_map", _sorted_depth_map):
         yield
 
 
@@ -378,6 +394,15 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
         with torch.no_grad():  # the past frame's pass
             module(stem)
 
+    # The depth targets of one sample: 12 images, a few thousand lidar points in each.
+    uv = [np.stack([rng.uniform(0, w, 4000), rng.uniform(0, h, 4000)], 1) for _ in range(t * n)]
+    z = [rng.uniform(1.0, 60.0, 4000) for _ in range(t * n)]
+    s = 16 if h % 16 == 0 and w % 16 == 0 else 1
+
+    def depth_maps(fn):
+        for p, d in zip(uv, z):
+            fn(p, d, h, w, s)
+
     cases = {"normalise + pack, one sample": (lambda: pack(_plain_normalise(norm, img)),
                                               lambda: pack(norm._normalise(img))),
              # the uint8 images of one sample made channels-first (normalised in the model)
@@ -387,7 +412,8 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
              # RefineNet on the concatenated cost volumes against their parts (cost_volume.py)
              "RefineNet, forward + backward": (lambda: refine(head.cost_volumes), lambda: refine(head.cost_parts)),
              # the stem's max pool, 12 images: one frame with gradients, one without
-             "stem max pool, 2 frames": (lambda: max_pool(nchw_pool), lambda: max_pool(stem_pool))}
+             "stem max pool, 2 frames": (lambda: max_pool(nchw_pool), lambda: max_pool(stem_pool)),
+             "depth targets' map, one sample": (lambda: depth_maps(_sorted_depth_map), lambda: depth_maps(depth_map))}
     print(f"{'lever':<36} {'before ms':>9} {'after ms':>8} {'speed-up':>8}")
     for name, (before, after) in cases.items():
         times = {before: [], after: []}

@@ -463,6 +463,26 @@ def test_depth_map_keeps_nearest_point_per_pixel():
     np.testing.assert_array_equal(out, [[0, 3], [0, 0], [5, 0]])
 
 
+@pytest.mark.parametrize("downsample", [1, 4])
+def test_depth_map_equals_a_loop_over_the_points(downsample):
+    # Many points per cell, float64 depths (as the projection gives them): each cell holds the
+    # float32 of its nearest point's depth, the rest 0.
+    rng = np.random.default_rng(0)
+    uv = np.stack([rng.uniform(0, 16, 500), rng.uniform(0, 8, 500)], 1)
+    depth = rng.uniform(1.0, 60.0, 500)
+    expected = np.zeros((8 // downsample, 16 // downsample), dtype=np.float32)
+    nearest = {}
+    for (u, v), z in zip(uv, depth):
+        cell = (int(v) // downsample, int(u) // downsample)
+        nearest[cell] = min(nearest.get(cell, np.inf), z)
+    for cell, z in nearest.items():
+        expected[cell] = np.float32(z)
+    out = depth_map(uv, depth, 8, 16, downsample)
+    assert out.dtype == np.float32
+    np.testing.assert_array_equal(out, expected)
+    assert len(nearest) < len(depth) / 3              # cells shared by several points
+
+
 def test_missing_lidar_names_file_and_sample(scene):
     root, frames, valid = scene
     with pytest.raises(FileNotFoundError, match=r"LIDAR_TOP/f0\.pcd\.bin.*tok0"):
