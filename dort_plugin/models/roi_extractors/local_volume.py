@@ -15,8 +15,9 @@ frame under the static warp and stacks the two volumes along the channels (C -> 
 sees where the object's motion puts it *and* where it was displaced to by that motion
 (docs/results.md, "Lever 9"). ``depth_temperature`` > 1 (not in the paper) widens the frustum's
 depth distribution before sampling, ``softmax(log p / τ)`` along the bins (for a softmax ``p`` the
-detector's logits divided by τ): where the detector is confidently wrong about an object's depth,
-a wider distribution lets the frames' rays overlap at the true position.
+detector's logits divided by τ), meant to let the frames' rays overlap at the true position where
+the detector is confidently wrong about an object's depth. Measured (docs/results.md, "Lever 14"):
+no gain with the true motion, worse with the static and predicted ones.
 
 Grid: the paper uses 0.8 m cells over X, Z in [-5, 5] m and Y in [-4, 2] m in the axes of a camera
 (y down), i.e. z in [-2, 4] m in our z-up reference frame. ``axes`` chooses the horizontal axes:
