@@ -12,6 +12,10 @@ the table gives
 * iter s: the median iteration of a training loop fed by the config's own loader (its
   ``num_workers``), so the loader's worker competes for the same cores as it does in training;
 * data lost: ``1 - compute / iter``, the share of an iteration lost to data loading;
+* wait s: the median time a loader-fed iteration waits for its batch (the rest of ``iter s`` is
+  the step). With the worker at the lowest priority and the step's threads on every core, the
+  worker runs mostly while the step waits for it, so this is about its CPU time per batch; a
+  worker at the default priority slows the step instead (``[levers off]``);
 * loader s: the median time to get a batch from the loader alone (nothing else running).
 
 Absolute times follow the machine's load; the ratios are measured in one run, each repeat
@@ -53,10 +57,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from dort_plugin import demo  # noqa: E402
+from dort_plugin.datasets.collate import collate  # noqa: E402
 from dort_plugin.datasets.transforms import NormalizeMultiViewImages  # noqa: E402
 from dort_plugin.datasets.transforms.depth import depth_map  # noqa: E402
 from dort_plugin.datasets.transforms.formatting import uint8_channels_first  # noqa: E402
 from dort_plugin.engine.amp import amp_dtype  # noqa: E402
+from dort_plugin.engine.batch_transfer import WorkerCollate  # noqa: E402
 from dort_plugin.engine.checkpoint import atomic_torch_save  # noqa: E402
 from dort_plugin.engine.optim import build_optimizer  # noqa: E402
 from dort_plugin.engine.runner import Runner, move_to_device  # noqa: E402
@@ -157,7 +163,7 @@ class Measurement:
         batch = trainer.next_batch()
         self.gflop = trainer.step_gflop(batch)
         trainer.step(batch)  # warm-up (allocator, lazy initialisation)
-        self.gemm, self.compute, self.fed, self.alone = [], [], [], []
+        self.gemm, self.compute, self.fed, self.wait, self.alone = [], [], [], [], []
 
     def round(self, steps: int, gemm_size: int) -> None:
         trainer = self.trainer
@@ -173,9 +179,12 @@ class Measurement:
             trainer.next_batch()
         for _ in range(steps):
             start = time.perf_counter()
-            trainer.step(trainer.next_batch())
+            batch = trainer.next_batch()
+            waited = time.perf_counter() - start
+            trainer.step(batch)
             if not trainer.restarted:
                 self.fed.append(time.perf_counter() - start)
+                self.wait.append(waited)
         # The loader alone: the prefetched batches come at once, the others as fast as it makes them.
         start, restarted = time.perf_counter(), False
         for _ in range(steps + prefetch):
@@ -186,7 +195,7 @@ class Measurement:
 
     def row(self) -> dict:
         return dict(gflop=self.gflop, gemm=_median(self.gemm), compute=_median(self.compute),
-                    iter=_median(self.fed), loader=_median(self.alone))
+                    iter=_median(self.fed), wait=_median(self.wait), loader=_median(self.alone))
 
 
 def _median(values: list) -> float:
@@ -230,8 +239,8 @@ def build_config(name: str, root: Path, work: Path, smoke: bool, detector_checkp
 def apply_levers(cfg: Config, baseline: bool) -> Config:
     """``baseline``: DORT's images loaded although its detector cache makes them unnecessary, and
     decoded every time (no image cache), the images normalised in the loader's worker, not in the
-    model, and the depth targets per pixel, not per feature cell (PGD's depth targets come back in
-    :func:`build_config`)."""
+    model, and the depth targets per pixel, not per feature cell, and for every frame, not the
+    current one alone (PGD's depth targets come back in :func:`build_config`)."""
     if baseline:
         for t in cfg.train_dataloader.dataset.pipeline:
             if t["type"] == "LoadMultiViewImages":
@@ -241,6 +250,7 @@ def apply_levers(cfg: Config, baseline: bool) -> Config:
                 t["in_model"] = False
             if t["type"] == "PointsToDepthTargets":
                 t["downsample"] = 1
+                t["num_frames"] = None
     return cfg
 
 
@@ -293,14 +303,16 @@ def levers_off(baseline: bool):
     normalisation, the masked voxel pooling, the strided lift, loader workers at the default
     priority, RefineNet on the concatenated cost volumes, the local volume's samples gathered
     corner by corner, then averaged over cameras by ``index_add``, the ResNet stem's max pool on
-    the NCHW tensor, the uint8 images made channels-first by numpy's strided copy, and the depth
-    targets' nearest point per cell found by sorting."""
+    the NCHW tensor, the uint8 images made channels-first by numpy's strided copy, the depth
+    targets' nearest point per cell found by sorting, and every tensor of a worker's batch in
+    shared memory (:class:`WorkerCollate` off)."""
     if not baseline:
         yield
         return
     with mock.patch.object(NormalizeMultiViewImages, "_normalise", _plain_normalise), \
             mock.patch("dort_plugin.models.view_transformers.lss_view_transformer.voxel_pool", _masked_voxel_pool), \
             mock.patch("dort_plugin.engine.runner.lowest_priority", None), \
+            mock.patch("dort_plugin.engine.runner.WorkerCollate", lambda collate_fn: collate_fn), \
             mock.patch.object(LSSViewTransformer, "splat", _strided_splat), \
             mock.patch.object(RecurrentRefineHead, "cost_parts", _concatenated_cost), \
             mock.patch("dort_plugin.models.roi_extractors.local_volume.pool_lifted_frustum", _gathered_pool), \
@@ -424,6 +436,43 @@ def lever_micro_benchmarks(repeats: int, smoke: bool) -> None:
                 times[fn].append(time.perf_counter() - start)
         b, a = _median(times[before]), _median(times[after])
         print(f"{name:<36} {1e3 * b:>9.1f} {1e3 * a:>8.1f} {b / a:>7.2f}x")
+    b, a = batch_transfer_seconds(repeats, smoke)
+    print(f"{'receive a worker batch, 2 samples':<36} {1e3 * b:>9.1f} {1e3 * a:>8.1f} {b / a:>7.2f}x")
+
+
+class _HeldBatch(torch.utils.data.Dataset):
+    """One BEVDepth 2-frame sample's tensors, as ``PackDetInputs`` gives them, whatever the index."""
+
+    def __init__(self, t, n, h, w):
+        self.shapes = dict(intrinsics=(t, n, 3, 3), ida=(t, n, 3, 3), cam2ref=(t, n, 4, 4), ref2cur=(t, 4, 4),
+                           bda=(4, 4), time_offsets=(t,), depth_gt=(1, n, max(h // 16, 1), max(w // 16, 1)))
+        self.img = torch.zeros(t, n, 3, h, w, dtype=torch.uint8)
+
+    def __len__(self):
+        return 10 ** 6
+
+    def __getitem__(self, i):
+        sample = {k: torch.zeros(v) for k, v in self.shapes.items()}
+        return dict(sample, img=self.img, frame_valid=torch.ones(self.img.shape[0], dtype=torch.bool),
+                    gt_boxes=torch.zeros(30, 9), gt_labels=torch.zeros(30, dtype=torch.long), metas={})
+
+
+def batch_transfer_seconds(repeats: int, smoke: bool) -> tuple:
+    """Median seconds the training process takes to receive a ready batch from a warm worker:
+    every tensor in shared memory (before) against :class:`WorkerCollate`'s small ones by value."""
+    dataset = _HeldBatch(*((1, 1, 16, 24) if smoke else (2, 6, 224, 400)))
+    loaders = {kind: iter(torch.utils.data.DataLoader(dataset, batch_size=2, num_workers=1, collate_fn=fn))
+               for kind, fn in (("before", collate), ("after", WorkerCollate(collate)))}
+    times = {kind: [] for kind in loaders}
+    for it in loaders.values():
+        next(it)
+    for _ in range(max(repeats, 3)):
+        for kind, it in loaders.items():
+            time.sleep(0.1)  # the worker has the next batch ready
+            start = time.perf_counter()
+            next(it)
+            times[kind].append(time.perf_counter() - start)
+    return _median(times["before"]), _median(times["after"])
 
 
 def print_table(rows: dict, args) -> None:
@@ -431,16 +480,17 @@ def print_table(rows: dict, args) -> None:
     print(f"\nthreads: torch {torch.get_num_threads()}; repeats {args.repeats} x {args.steps} steps; "
           f"GEMM {args.gemm_size}^3 in the row's precision (fp32; bf16 for the [bf16 autocast] rows)")
     head = (f"{'config':<40} {'GFLOP':>7} {'compute s':>9} {'GFLOP/s':>8} {'GEMM GFLOP/s':>12} {'of GEMM':>7} "
-            f"{'iter s':>7} {'data lost':>9} {'loader s':>8}")
+            f"{'iter s':>7} {'data lost':>9} {'wait s':>7} {'loader s':>8}")
     print(head)
     print("-" * len(head))
     for label, r in rows.items():
         rate = r["gflop"] / r["compute"]
         lost = max(0.0, 1.0 - r["compute"] / r["iter"])
         print(f"{label:<40} {r['gflop']:>7.1f} {r['compute']:>9.3f} {rate:>8.1f} {r['gemm']:>12.1f} "
-              f"{rate / r['gemm']:>7.2f} {r['iter']:>7.3f} {lost:>9.1%} {r['loader']:>8.3f}")
+              f"{rate / r['gemm']:>7.2f} {r['iter']:>7.3f} {lost:>9.1%} {r['wait']:>7.3f} {r['loader']:>8.3f}")
     print("\nGFLOP: one step, forward + backward (torch's counter: matmuls and convolutions, multiply-add = 2)")
     print("iter s: a training iteration fed by the config's loader; data lost = 1 - compute / iter;")
+    print("wait s: the part of iter s spent waiting for the batch;")
     print("loader s: one batch from the loader alone. Ratios are what to compare across machines.")
 
 

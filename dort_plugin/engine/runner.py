@@ -45,6 +45,7 @@ from registry import ConfigError
 
 from . import ema  # noqa: F401  (registers EMAHook)
 from .amp import amp_dtype
+from .batch_transfer import WorkerCollate
 from .cfg_values import config_int, config_section
 from .checkpoint import (
     atomic_torch_save,
@@ -142,6 +143,8 @@ class Runner:
                                 world_size=self.world_size)
         # The dataset knows its batch layout; without a collate_fn torch's default collation applies.
         collate_fn = getattr(dataset, "collate_fn", None)
+        if num_workers:  # a worker's small tensors cross inside the pickle, not in shared memory
+            collate_fn = WorkerCollate(collate_fn)
         # The loader's own generator: creating an iterator must not draw from the global torch RNG,
         # or a resumed run's model randomness (dropout) would shift by one draw.
         generator = torch.Generator().manual_seed(self.seed)

@@ -410,6 +410,24 @@ def test_downsampled_depth_targets_are_the_min_pooled_per_pixel_map(synthetic_ro
                            depth_targets(torch.from_numpy(pooled).flatten(0, 1), 1, dbound))
 
 
+def test_depth_targets_of_the_first_frames_only(scene):
+    root, frames, valid = scene
+    rng = np.random.default_rng(1)
+    for t in range(2):   # a different cloud per frame, all around the ego
+        write_points(root / frames[t]["lidar"]["path"], rng.uniform([-30, -30, -1], [30, 30, 3], (4000, 3)))
+    every = PointsToDepthTargets(data_root=str(root))(load(root, frames, valid))["depth_gt"]
+    first = PointsToDepthTargets(data_root=str(root), num_frames=1)(load(root, frames, valid))["depth_gt"]
+    assert len(frames) > 1 and every.shape == (len(frames), *first.shape[1:]) and first.shape[0] == 1
+    np.testing.assert_array_equal(first[0], every[0])
+    assert np.count_nonzero(every[0]) > 100 and np.count_nonzero(every[1]) > 100
+    assert not np.array_equal(every[0], every[1])
+    many = PointsToDepthTargets(data_root=str(root), num_frames=5)(load(root, frames, valid))["depth_gt"]
+    np.testing.assert_array_equal(many, every)   # more than the sample holds: all of them
+    for bad in (0, -1, 1.0, True, "1"):
+        with pytest.raises(ValueError, match="num_frames must be an integer >= 1 or None"):
+            PointsToDepthTargets(num_frames=bad)
+
+
 def test_depth_targets_downsample_must_divide_the_image(scene):
     root, frames, valid = scene
     for bad in (0, 2.0, True):

@@ -22,16 +22,17 @@ GRID = (-32.0, 32.0, 0.8)  # BEV grid of the model
 FINE = (-32.0, 32.0, 0.4)  # BEV grid of the geometry check
 
 
-def pipeline_batch(synthetic_root, depth_downsample: int = 1):
+def pipeline_batch(synthetic_root, depth_downsample: int = 1, depth_frames=None):
     """Two samples of two frames, images shrunk (padded, whole field of view kept), flipped and
-    rotated; BEV rotated, scaled and flipped."""
+    rotated; BEV rotated, scaled and flipped; depth targets of the first ``depth_frames`` frames."""
     root = str(synthetic_root)
     pipeline = [dict(type="LoadMultiViewImages", data_root=root), dict(type="LoadAnnotations3D"),
                 dict(type="ImageAug3D", final_dim=(112, 192), resize_lim=(0.8, 1.0), bot_pct_lim=(0.0, 0.0),
                      rot_lim=(-5.0, 5.0), rand_flip=True, is_train=True),
                 dict(type="BEVAug3D", rot_lim=(-30.0, 30.0), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
                      flip_dy_ratio=0.5),
-                dict(type="PointsToDepthTargets", data_root=root, downsample=depth_downsample),
+                dict(type="PointsToDepthTargets", data_root=root, downsample=depth_downsample,
+                     num_frames=depth_frames),
                 dict(type="NormalizeMultiViewImages"), dict(type="PackDetInputs")]
     np.random.seed(0)  # the augmentations draw from numpy's global generator
     dataset = NuScenesDataset(root, "v1.0-trainval", "train", num_frames=2, pipeline=pipeline)
@@ -107,3 +108,26 @@ def test_depth_targets_pooled_in_the_loader_give_the_same_losses(synthetic_root,
     assert per_pixel["loss_depth"] > 0
     for key, value in per_pixel.items():
         assert torch.equal(value, per_cell[key]), key
+
+
+def test_current_frame_depth_targets_give_the_same_losses(synthetic_root, device, to_device):
+    """PointsToDepthTargets(num_frames=1), the shipped pipelines: only the current frame's lidar is
+    projected. Under detach_past (the default) the losses are the same bit for bit; a model that
+    supervises the past frame too says which setting its batch lacks."""
+    every = pipeline_batch(synthetic_root, depth_downsample=16)
+    current = pipeline_batch(synthetic_root, depth_downsample=16, depth_frames=1)
+    assert every["depth_gt"].shape[1] == 2 and current["depth_gt"].shape[1] == 1
+    assert torch.equal(current["depth_gt"][:, 0], every["depth_gt"][:, 0])
+    assert torch.equal(current["img"], every["img"])   # the same draws: only the targets differ
+    assert (every["depth_gt"][:, 1] > 0).any()
+    torch.manual_seed(0)
+    model = MODELS.build(tiny_cfg(2)).to(device)
+    assert model.detach_past
+    a, b = model.loss(to_device(every)), model.loss(to_device(current))
+    assert a["loss_depth"] > 0
+    for key, value in a.items():
+        assert torch.equal(value, b[key]), key
+    model.detach_past = False   # both frames supervised: the past frame's targets change the loss
+    assert not torch.equal(model.loss(to_device(every))["loss_depth"], a["loss_depth"])
+    with pytest.raises(ValueError, match=r"supervises the depth of all 2 frames.*num_frames=None"):
+        model.loss(to_device(current))

@@ -22,8 +22,9 @@ train_pipeline = [
     dict(type='BEVAug3D', rot_lim=(-22.5, 22.5), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
          flip_dy_ratio=0.5, is_train=True),
     # Nearest lidar point per 16 x 16 patch: the depth net's stride (the targets the depth loss
-    # min-pools to, s^2 fewer pixels through the loader; 1 keeps the per-pixel map).
-    dict(type='PointsToDepthTargets', downsample=16),
+    # min-pools to, s^2 fewer pixels through the loader; 1 keeps the per-pixel map). The current
+    # frame's only: BEVDepth's past frames run without gradients (num_frames=None: every frame's).
+    dict(type='PointsToDepthTargets', downsample=16, num_frames=1),
     dict(type='NormalizeMultiViewImages', in_model=True),
     dict(type='PackDetInputs'),
 ]

@@ -26,7 +26,7 @@ train_pipeline = [
          rot_lim=(-5.4, 5.4), rand_flip=True, is_train=True),
     dict(type=BEVAug3D, rot_lim=(-22.5, 22.5), scale_lim=(0.95, 1.05), flip_dx_ratio=0.5,
          flip_dy_ratio=0.5, is_train=True),
-    dict(type=PointsToDepthTargets, downsample=16),  # the depth net's stride, as in ./nuscenes.py
+    dict(type=PointsToDepthTargets, downsample=16, num_frames=1),  # as in ./nuscenes.py
     dict(type=NormalizeMultiViewImages, in_model=True),
     dict(type=PackDetInputs),
 ]

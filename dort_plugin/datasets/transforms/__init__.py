@@ -8,8 +8,8 @@ A results dict enters as ``{'frames': [info_0, ...], 'frame_valid': [...], 'samp
 * ``LoadAnnotations3D``: ``gt_boxes`` (M, 9), ``gt_labels`` (M,);
 * ``ImageAug3D``: resized / cropped / flipped ``img`` and updated ``ida``;
 * ``BEVAug3D``: ``bda`` applied to ``gt_boxes``, ``cam2ref`` and ``ref2cur``;
-* ``PointsToDepthTargets``: ``depth_gt`` (T, N, H / s, W / s), the nearest point per ``s x s`` patch
-  (``downsample=s``; after ``ImageAug3D``);
+* ``PointsToDepthTargets``: ``depth_gt`` (T', N, H / s, W / s), the nearest point per ``s x s`` patch
+  (``downsample=s``; after ``ImageAug3D``) of the first ``T'`` frames (``num_frames``);
 * ``NormalizeMultiViewImages``: float32 normalised ``img``, or (``in_model=True``) ``img`` left uint8
   with ``img_norm`` recorded for the model to normalise;
 * ``PackDetInputs``: the tensors of one sample; :func:`dort_plugin.datasets.collate.collate`

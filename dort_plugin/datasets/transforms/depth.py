@@ -79,7 +79,7 @@ def _points_near_image(xyz: np.ndarray, K: np.ndarray, cam2ref: np.ndarray, ida:
 
 @TRANSFORMS.register_module()
 class PointsToDepthTargets:
-    """``depth_gt`` (T, N, H / s, W / s) float32: camera depth (metres) of each frame's lidar points.
+    """``depth_gt`` (T', N, H / s, W / s) float32: camera depth (metres) of each frame's lidar points.
 
     Each frame's key-frame points go lidar -> that frame's reference frame (the lidar's ego) ->
     ``bda`` -> camera via the augmented ``cam2ref``, then to pixels by ``ida @ K``; the nearest
@@ -96,16 +96,25 @@ class PointsToDepthTargets:
         min_depth: ignore points closer than this (metres; BEVDepth uses 1 m, the ego's body).
         max_depth: ignore points farther than this (``None``: no limit).
         downsample: patch size ``s`` of the map (1: per pixel); the image size must be a multiple.
+        num_frames: targets for the first ``T'`` frames only (the current one first; ``None``: all
+            ``T``). BEVDepth supervises the depth of the current frame alone when it runs the past
+            frames without gradients (``detach_past``, the default), as the official BEVDepth
+            projects the lidar into the key frame's images only: the shipped pipelines set 1, which
+            halves this transform's work for two frames and changes no loss.
     """
 
     def __init__(self, data_root: str | None = None, min_depth: float = 1.0, max_depth: float | None = None,
-                 downsample: int = 1):
+                 downsample: int = 1, num_frames: int | None = None):
         if isinstance(downsample, bool) or not isinstance(downsample, int) or downsample < 1:
             raise ValueError(f"PointsToDepthTargets: downsample must be an integer >= 1, got {downsample!r}")
+        if num_frames is not None and (isinstance(num_frames, bool) or not isinstance(num_frames, int)
+                                       or num_frames < 1):
+            raise ValueError(f"PointsToDepthTargets: num_frames must be an integer >= 1 or None, got {num_frames!r}")
         self.data_root = data_root
         self.min_depth = float(min_depth)
         self.max_depth = max_depth
         self.downsample = downsample
+        self.num_frames = num_frames
 
     def __call__(self, results: dict) -> dict:
         height, width = results["img_shape"]
@@ -114,7 +123,7 @@ class PointsToDepthTargets:
             raise ValueError(f"PointsToDepthTargets(downsample={s}): the augmented image of sample "
                              f"{results['frames'][0].get('token')!r} is {height}x{width}, not a multiple of {s}")
         bda = results["bda"]
-        frames = results["frames"]
+        frames = results["frames"][:self.num_frames]
         out = np.zeros((len(frames), results["cam2ref"].shape[1], height // s, width // s), dtype=np.float32)
         for t, info in enumerate(frames):
             path = info_field(info, "lidar", "path")
@@ -134,4 +143,4 @@ class PointsToDepthTargets:
 
     def __repr__(self):
         return (f"PointsToDepthTargets(data_root={self.data_root!r}, min_depth={self.min_depth}, "
-                f"max_depth={self.max_depth}, downsample={self.downsample})")
+                f"max_depth={self.max_depth}, downsample={self.downsample}, num_frames={self.num_frames})")

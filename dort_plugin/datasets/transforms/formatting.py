@@ -33,7 +33,7 @@ class PackDetInputs:
     Produces ``img`` (T, N, 3, H, W) float32, or uint8 when the model normalises it (when
     loaded), ``intrinsics`` / ``ida`` (T, N, 3, 3), ``cam2ref`` (T, N, 4, 4), ``ref2cur`` (T, 4, 4),
     ``bda`` (4, 4), ``time_offsets`` (T,) float32, ``frame_valid`` (T,) bool, ``depth_gt``
-    (T, N, H, W) when computed, ``gt_boxes`` (M, 9) float32 and ``gt_labels`` (M,) int64 when
+    (T', N, H / s, W / s) when computed, ``gt_boxes`` (M, 9) float32 and ``gt_labels`` (M,) int64 when
     loaded, and ``metas``: ``sample_token``, ``scene_token``, ``timestamp``, ``ego2global``
     (frame 0, float64, no bda), ``bda``, ``sample_idx``, ``img_norm`` (if normalised).
     """

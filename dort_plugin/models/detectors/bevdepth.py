@@ -152,15 +152,19 @@ class BEVDepth(BaseDetector):
         _check_batch(batch, ("gt_boxes", "gt_labels", "depth_gt"))
         feats = feats if feats is not None else self.extract_feat(batch)
         losses = self.bbox_head.loss(self.bbox_head(feats["bev_feats"]), batch["gt_boxes"], batch["gt_labels"])
-        depth = feats["frustum"]["depth"]
+        # Only the frames with gradients are supervised: the current one under detach_past.
         supervised = 1 if self.detach_past else self.num_frames
+        depth, depth_gt = feats["frustum"]["depth"][:, :supervised], batch["depth_gt"]
+        if depth_gt.shape[1] < supervised:
+            raise ValueError(f"BEVDepth(detach_past=False) supervises the depth of all {supervised} frames, but "
+                             f"the batch's depth_gt holds {depth_gt.shape[1]}: set the pipeline's "
+                             f"PointsToDepthTargets(num_frames=None)")
         valid = torch.ones(depth.shape[:2], dtype=torch.bool, device=depth.device)
         if "frame_valid" in batch:
-            valid = batch["frame_valid"][:, :self.num_frames].to(depth.device).clone()
-        valid[:, supervised:] = False
+            valid = batch["frame_valid"][:, :supervised].to(depth.device).clone()
         valid[:, 0] = True  # the current frame is always real
         losses["loss_depth"] = self.depth_loss_weight * self.view_transformer.loss(
-            depth[valid], batch["depth_gt"][:, :self.num_frames][valid])
+            depth[valid], depth_gt[:, :supervised][valid])
         return losses
 
     def predict_raw(self, batch: dict, feats: dict | None = None) -> list:
