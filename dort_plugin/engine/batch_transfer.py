@@ -15,8 +15,9 @@ import numpy as np
 import torch
 from torch.utils.data import default_collate, get_worker_info
 
-# Below about 100 kB a tensor costs less inside the pickle than in shared memory (measured on the
-# 2-core CI machine: 0.16-0.34 ms against 0.48-0.54 ms for 1-64 kB; 0.96 against 0.59 at 256 kB).
+# Below about 100 kB a tensor costs less inside the pickle than in shared memory. Measured on the
+# 2-core development machine, per tensor received: 0.16-0.34 ms against 0.48-0.54 ms for 1-64 kB,
+# 0.96 against 0.59 ms at 256 kB.
 MAX_BYTES_BY_VALUE = 64 * 1024
 
 
@@ -44,7 +45,7 @@ def _by_value(obj, max_bytes: int):
         return _ByValue(obj) if small and obj.dtype != torch.bfloat16 and not obj.requires_grad else obj
     if isinstance(obj, dict):
         return {k: _by_value(v, max_bytes) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)) and type(obj) in (list, tuple):
+    if type(obj) in (list, tuple):  # not their subclasses (named tuples), which pass as they are
         return type(obj)(_by_value(v, max_bytes) for v in obj)
     return obj
 
