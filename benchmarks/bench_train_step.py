@@ -6,7 +6,8 @@ the table gives
 
 * GFLOP: one training step (forward + backward) counted by ``torch.utils.flop_counter`` (matrix
   products and convolutions, a multiply-add = 2 FLOPs);
-* compute s: the median step (forward, backward, clipping, optimiser) on batches held in memory;
+* compute s: the median step (forward, backward, clipping, optimiser) on batches held in memory
+  (the loader-fed iterations' own batches, stepped again);
 * GFLOP/s and its share of the GEMM rate: the fp32 rate of a square matmul (``--gemm-size``)
   measured in the same process, between the steps;
 * iter s: the median iteration of a training loop fed by the config's own loader (its
@@ -30,8 +31,9 @@ full, as in every epoch of a training run but its first.
     python benchmarks/bench_train_step.py --levers [--repeats 9]  # each lever alone, interleaved
 
 The synthetic dataset is generated in a temporary folder (``--root`` reuses one); DORT's detector
-is untrained unless ``--detector-checkpoint`` names one (an untrained detector's proposals match
-no ground truth, so DORT refines all ``max_proposals`` of them: more work than after training).
+is untrained unless ``--detector-checkpoint`` names one. DORT trains on the proposals matched to a
+ground truth only, and an untrained detector's proposals match by chance: its steps then cost
+0.04-0.5 s, batch by batch, so its rows say little; name a trained detector for DORT's figures.
 ``--amp`` adds a ``[bf16 autocast]`` row per config: the same step under ``optim_wrapper.amp=True``
 (bfloat16 autocast on the CPU, ``dort_plugin/engine/amp.py``), its GEMM rate a bfloat16 matmul's.
 ``--smoke`` runs the same code at tiny sizes (112x192 images, one repeat, with the ``--amp`` rows) so
@@ -171,20 +173,25 @@ class Measurement:
         prefetch = (trainer.loader.prefetch_factor or 0) * trainer.loader.num_workers
         # The GEMM rate in the step's own precision: float32, or the autocast dtype.
         self.gemm.append(gemm_gflops(gemm_size, trainer.autocast or torch.float32))
-        for held in [trainer.next_batch() for _ in range(steps)]:
-            start = time.perf_counter()
-            trainer.step(held)
-            self.compute.append(time.perf_counter() - start)
-        for _ in range(prefetch):  # batches prefetched during the compute steps would come free
+        for _ in range(prefetch):  # batches prefetched since the last round would come free
             trainer.next_batch()
+        batches = []
         for _ in range(steps):
             start = time.perf_counter()
             batch = trainer.next_batch()
             waited = time.perf_counter() - start
             trainer.step(batch)
+            batches.append(batch)
             if not trainer.restarted:
                 self.fed.append(time.perf_counter() - start)
                 self.wait.append(waited)
+        # The compute on the same batches, held in memory: a step's cost follows its batch (DORT
+        # refines only the proposals matched to a ground truth, 0.04-0.5 s a batch around an
+        # untrained detector), so other batches would compare unlike with unlike.
+        for batch in batches:
+            start = time.perf_counter()
+            trainer.step(batch)
+            self.compute.append(time.perf_counter() - start)
         # The loader alone: the prefetched batches come at once, the others as fast as it makes them.
         start, restarted = time.perf_counter(), False
         for _ in range(steps + prefetch):
