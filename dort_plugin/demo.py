@@ -15,7 +15,7 @@ Stages (each a plain function, so benchmarks reuse them):
    translation error over moving objects only (:func:`moving_only`).
 
 The default iteration counts (:data:`DETECTOR_ITERS`, :data:`DORT_ITERS`) make the README's
-command end in about 12 minutes on a quiet 2-core machine, set-up included (docs/results.md).
+command end in 8-12 minutes on a quiet 2-core machine, set-up included, by the CPU (docs/results.md).
 """
 from __future__ import annotations
 
