@@ -40,8 +40,9 @@ class _ByValue:
 def _by_value(obj, max_bytes: int):
     """``obj`` with each small tensor in its dicts, lists and tuples wrapped in :class:`_ByValue`."""
     if isinstance(obj, torch.Tensor):
+        # The storage's size, not the view's: a small view of a large storage stays in shared memory.
         small = obj.device.type == "cpu" and obj.untyped_storage().nbytes() <= max_bytes
-        # numpy has no bfloat16 (and views of a larger storage would send all of it anyway).
+        # numpy has no bfloat16.
         return _ByValue(obj) if small and obj.dtype != torch.bfloat16 and not obj.requires_grad else obj
     if isinstance(obj, dict):
         return {k: _by_value(v, max_bytes) for k, v in obj.items()}
